@@ -1,0 +1,178 @@
+"""``ccc_controller``: the cross-coupling contour controller as a ROS 2 node (docs/interfaces.md).
+
+Per measurement on ``/stage/position`` it looks up the reference at the measurement's stamp (the
+path at time t for a sample taken at time t), runs one step of the ROS-free law
+(:class:`ccc_controller.law.CrossCouplingController`, eq. 15) and publishes ``/stage/command``
+stamped with the measurement's stamp, plus ``/ccc/tracking_error`` and ``/ccc/contour_error``.
+
+Every gain is a parameter; a change is validated as a whole (x and y set atomically are checked
+together), rejected with a reason when invalid, and applied bumplessly at the next sample.
+Under ``use_sim_time`` (lockstep) a measurement whose reference has not arrived yet is held until it
+has, so a run never depends on message timing; in real time the last command is held instead.
+"""
+from __future__ import annotations
+
+import json
+import math
+from typing import Any, Mapping, Optional
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rclpy.node import Node
+from rclpy.time import Time
+from std_msgs.msg import String
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from ccc_controller.contour import ESTIMATORS
+from ccc_controller.law import CrossCouplingController
+from ccc_controller.parameters import ANTI_WINDUP, FLOAT_PARAMETERS, PARAMETER_NAMES
+from ccc_controller.validation import config_and_gains_from_parameters, validate_controller_parameters
+from ccc_paths import ros_util
+from ccc_paths.reference import (NS_PER_S, Reference, ReferenceBuffer, decode_curvature, decode_heading,
+                                 sample_times_ns)
+
+
+
+def reference_from_message(msg: MultiDOFJointTrajectory) -> Reference:
+    """Decode one ``/ccc/reference`` chunk (inverse of the trajectory publisher's encoding)."""
+    t0_ns = Time.from_msg(msg.header.stamp).nanoseconds
+    n = len(msg.points)
+    t_ns = np.empty(n, np.int64)
+    values = np.empty((n, 9))
+    for i, point in enumerate(msg.points):
+        tr, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
+        t_ns[i] = t0_ns + point.time_from_start.sec * NS_PER_S + point.time_from_start.nanosec
+        values[i] = (tr.translation.x, tr.translation.y, tr.rotation.z, tr.rotation.w,
+                     vel.linear.x, vel.linear.y, vel.angular.z, acc.linear.x, acc.linear.y)
+    velocity = values[:, 4:6]
+    return Reference(t_ns, values[:, 0:2], velocity, values[:, 7:9], decode_heading(values[:, 2:4]),
+                     decode_curvature(values[:, 6], velocity))
+
+
+def vector_message(stamp: Any, frame_id: str, x: float, y: float, z: float = 0.0) -> Vector3Stamped:
+    msg = Vector3Stamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
+    return msg
+
+
+class ControllerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("ccc_controller")
+        for name, default, description, low, high in FLOAT_PARAMETERS:
+            ros_util.declare(self, name, default, description, low=low, high=high)
+        ros_util.declare(self, "cross_coupling", True, "true: PI + cross-coupling (eq. 15); false: PI alone")
+        ros_util.declare(self, "estimator", "linear", "contour-error estimator", choices=ESTIMATORS)
+        ros_util.declare(self, "anti_windup", "back_calculation", "integrator anti-windup", choices=ANTI_WINDUP)
+        self.control_rate = ros_util.declare(self, "control_rate", 1000.0,
+                                             "sample rate of /stage/position (Hz); sets the law's dt", low=100.0,
+                                             high=50000.0, read_only=True)
+        self.frame_id = ros_util.declare(self, "frame_id", "stage", "frame of the published error vectors",
+                                         read_only=True)
+        self.lockstep = bool(self.get_parameter("use_sim_time").value)
+        values = ros_util.parameter_values(self, PARAMETER_NAMES)
+        reason = validate_controller_parameters(values)
+        if reason:
+            raise ValueError(f"invalid ccc_controller parameters: {reason}")
+        config, gains = config_and_gains_from_parameters(values, 1.0 / self.control_rate)
+        self.law = CrossCouplingController(config, gains)
+        ros_util.install_validated_parameters(self, PARAMETER_NAMES, validate_controller_parameters,
+                                              self._apply_parameters)
+
+        self.reference = ReferenceBuffer()
+        self._pending: Optional[PointStamped] = None
+        self._last_answer: Optional[tuple[int, Vector3Stamped]] = None
+        self._hold_command = np.asarray(config.u_initial, dtype=float).reshape(2)
+        self.counts = {"samples": 0, "rejected_samples": 0, "held_no_reference": 0}
+
+        self._command_pub = self.create_publisher(Vector3Stamped, "/stage/command", ros_util.STREAM)
+        self._tracking_pub = self.create_publisher(Vector3Stamped, "/ccc/tracking_error", ros_util.STREAM)
+        self._contour_pub = self.create_publisher(Vector3Stamped, "/ccc/contour_error", ros_util.STREAM)
+        self._config_pub = self.create_publisher(String, "/ccc/controller_config", ros_util.LATCHED)
+        self.create_subscription(MultiDOFJointTrajectory, "/ccc/reference", self._on_reference, ros_util.REFERENCE)
+        self.create_subscription(String, "/ccc/path_description", self._on_description, ros_util.LATCHED)
+        self.create_subscription(PointStamped, "/stage/position", self._on_position,
+                                 ros_util.STREAM if self.lockstep else ros_util.LATEST)
+        self._publish_config(values)
+
+    # parameters -------------------------------------------------------------------------------
+    def _apply_parameters(self, values: Mapping[str, Any]) -> None:
+        config, gains = config_and_gains_from_parameters(values, 1.0 / self.control_rate)
+        self.law.set_config(config)
+        self.law.set_gains(gains)
+        self._publish_config(values)
+        self.get_logger().info("parameters applied: " + ", ".join(f"{k}={values[k]}" for k in PARAMETER_NAMES))
+
+    def _publish_config(self, values: Mapping[str, Any]) -> None:
+        document = dict(values, control_rate=self.control_rate, stamp_ns=self.get_clock().now().nanoseconds)
+        self._config_pub.publish(String(data=json.dumps(document)))
+
+    # reference --------------------------------------------------------------------------------
+    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        if not msg.points:
+            return
+        self.reference.insert(Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg))
+        self._retry_pending()
+
+    def _on_description(self, msg: String) -> None:
+        try:
+            description = json.loads(msg.data)
+            t0_ns, rate = int(description["t0_ns"]), float(description["sample_rate"])
+            duration = sum(float(s["duration"]) for s in description["segments"])
+        except (ValueError, KeyError, TypeError) as exc:
+            self.get_logger().error(f"ignoring malformed /ccc/path_description ({exc}); the path's end is unknown, "
+                                    "so the controller holds the last reference it received")
+            return
+        last_index = int(math.floor(duration * rate + 1e-9))
+        self.reference.set_end(t0_ns, int(sample_times_ns(t0_ns, rate, last_index + 1)[-1]))
+        self._retry_pending()
+
+    def _retry_pending(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            self._on_position(pending)
+
+    # the control step -------------------------------------------------------------------------
+    def _on_position(self, msg: PointStamped) -> None:
+        t_ns = Time.from_msg(msg.header.stamp).nanoseconds
+        if self._last_answer is not None and self._last_answer[0] == t_ns:
+            self._command_pub.publish(self._last_answer[1])  # a retransmitted sample: answer again, step once
+            return
+        ref = self.reference.lookup(t_ns)
+        if ref is None:
+            if self.lockstep:
+                self._pending = msg
+                return
+            self.counts["held_no_reference"] += 1
+            self._publish_command(msg, t_ns, self._hold_command)
+            return
+        measured = np.array([msg.point.x, msg.point.y])
+        try:
+            out = self.law.step(ref.position[0], ref.velocity[0], ref.tangent[0], ref.curvature[0], measured)
+        except ValueError as exc:
+            self.counts["rejected_samples"] += 1
+            self.get_logger().warning(f"sample at t={t_ns / NS_PER_S:.6f} s refused, holding the last command: {exc}",
+                                      throttle_duration_sec=1.0)
+            self._publish_command(msg, t_ns, self._hold_command)
+            return
+        self.counts["samples"] += 1
+        self._hold_command = np.asarray(out.command, dtype=float).reshape(2)
+        self._publish_command(msg, t_ns, self._hold_command)
+        error, contour = np.reshape(out.error, 2), np.reshape(out.contour.vector, 2)
+        self._tracking_pub.publish(vector_message(msg.header.stamp, self.frame_id, error[0], error[1]))
+        self._contour_pub.publish(vector_message(msg.header.stamp, self.frame_id, contour[0], contour[1],
+                                                 float(np.reshape(out.contour.signed, -1)[0])))
+
+    def _publish_command(self, msg: PointStamped, t_ns: int, command: np.ndarray) -> None:
+        answer = vector_message(msg.header.stamp, self.frame_id, command[0], command[1])
+        self._last_answer = (t_ns, answer)
+        self._command_pub.publish(answer)
+
+
+def main(args: Optional[list[str]] = None) -> None:
+    ros_util.run(ControllerNode, args, spin=ros_util.spin_events)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,172 @@
+"""The reference a controller consumes, in the exact form it travels on ``/ccc/reference``.
+
+The trajectory publisher sends, per sample, the position P, the velocity dP/dt, the acceleration,
+the yaw of the unit tangent (as a quaternion) and the heading rate (curvature x speed) in a
+``trajectory_msgs/MultiDOFJointTrajectory``. :func:`reference_from_path` applies the same
+encode/decode arithmetic to a sampled :class:`~ccc_paths.path.Path`, so the offline experiment and a
+run through the ROS graph see bit-identical references. :class:`ReferenceBuffer` is the controller
+side: it stores received chunks and answers "the reference at time t".
+
+ROS-free: numpy only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ccc_paths.path import Path
+
+NS_PER_S = 1_000_000_000
+
+
+def sample_times_ns(t0_ns: int, sample_rate_hz: float, count: int) -> NDArray[np.int64]:
+    """Absolute sample times t_k = t0 + round(k * 1e9 / f_s) in integer nanoseconds.
+
+    Integer nanoseconds are what a ROS header stamp carries, so the driver's measurement stamps
+    and the reference's sample times compare exactly.
+    """
+    k = np.arange(count, dtype=np.float64)
+    return np.int64(t0_ns) + np.round(k * (NS_PER_S / sample_rate_hz)).astype(np.int64)
+
+
+def encode_heading(tangent: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit tangent (N,2) -> yaw quaternion components (N,2) = (z, w) = (sin(theta/2), cos(theta/2))."""
+    half_yaw = 0.5 * np.arctan2(tangent[..., 1], tangent[..., 0])
+    return np.stack([np.sin(half_yaw), np.cos(half_yaw)], axis=-1)
+
+
+def decode_heading(quaternion_zw: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Yaw quaternion (z, w) -> unit tangent (cos theta, sin theta) with theta = 2 atan2(z, w)."""
+    yaw = 2.0 * np.arctan2(quaternion_zw[..., 0], quaternion_zw[..., 1])
+    return np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+
+
+def encode_heading_rate(curvature: NDArray[np.float64], velocity: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Heading rate omega = kappa * |v| (rad/s): what ``velocities[0].angular.z`` carries."""
+    return curvature * np.hypot(velocity[..., 0], velocity[..., 1])
+
+
+def decode_curvature(heading_rate: NDArray[np.float64], velocity: NDArray[np.float64]) -> NDArray[np.float64]:
+    """kappa = omega / |v| (1/m); 0 where the reference is at rest (a point has no curvature to steer by)."""
+    speed = np.hypot(velocity[..., 0], velocity[..., 1])
+    safe_speed = np.where(speed > 0.0, speed, 1.0)
+    return np.where(speed > 0.0, heading_rate / safe_speed, 0.0)
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Reference samples at absolute times ``t_ns`` (int64 ns): P (m), dP/dt (m/s), d2P/dt2 (m/s^2),
+    unit tangent, signed curvature (1/m, left turn positive)."""
+
+    t_ns: NDArray[np.int64]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    acceleration: NDArray[np.float64]
+    tangent: NDArray[np.float64]
+    curvature: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+    def row(self, index: int) -> "Reference":
+        s = slice(index, index + 1)
+        return Reference(self.t_ns[s], self.position[s], self.velocity[s], self.acceleration[s],
+                         self.tangent[s], self.curvature[s])
+
+
+def reference_from_path(path: Path, t_ns: ArrayLike) -> Reference:
+    """Sample ``path`` at absolute times ``t_ns`` (ns) through the wire encoding of ``/ccc/reference``."""
+    times_ns = np.asarray(t_ns, dtype=np.int64)
+    sample = path.sample(times_ns / NS_PER_S)
+    heading = encode_heading(sample.tangent)
+    heading_rate = encode_heading_rate(sample.curvature, sample.velocity)
+    return Reference(times_ns, sample.position, sample.velocity, sample.acceleration,
+                     decode_heading(heading), decode_curvature(heading_rate, sample.velocity))
+
+
+class ReferenceBuffer:
+    """Received reference samples of one trajectory (identified by its start time t0), looked up by time.
+
+    ``lookup(t)`` returns the sample stamped exactly ``t`` when there is one (the normal case: the
+    trajectory is sampled on the control grid); between two samples it interpolates linearly; before
+    the first sample it holds the first point and after ``end_ns`` (when known) the last, at rest.
+    Inside a gap that has not arrived yet, it returns ``None`` so the caller can wait.
+    """
+
+    def __init__(self) -> None:
+        self.t0_ns: Optional[int] = None
+        self._ends: dict[int, int] = {}
+        self._chunks: dict[int, Reference] = {}
+        self._merged: Optional[Reference] = None
+
+    def insert(self, t0_ns: int, chunk: Reference) -> None:
+        """Add one chunk. A chunk of a different trajectory (new t0) replaces everything held."""
+        if len(chunk) == 0:
+            return
+        if self.t0_ns != t0_ns:
+            self.t0_ns = t0_ns
+            self._chunks.clear()
+        self._chunks[int(chunk.t_ns[0])] = chunk
+        self._merged = None
+
+    def set_end(self, t0_ns: int, end_ns: int) -> None:
+        """The absolute time of the last sample of the trajectory starting at ``t0_ns``, once known
+        (after it the last point is held); it may be announced before or after the chunks arrive."""
+        self._ends[int(t0_ns)] = int(end_ns)
+
+    @property
+    def end_ns(self) -> Optional[int]:
+        return None if self.t0_ns is None else self._ends.get(self.t0_ns)
+
+    @property
+    def samples(self) -> Optional[Reference]:
+        if self._merged is None and self._chunks:
+            parts = [self._chunks[k] for k in sorted(self._chunks)]
+            self._merged = Reference(*(np.concatenate([getattr(p, f) for p in parts])
+                                       for f in ("t_ns", "position", "velocity", "acceleration",
+                                                 "tangent", "curvature")))
+        return self._merged
+
+    def lookup(self, t_ns: int) -> Optional[Reference]:
+        ref = self.samples
+        if ref is None:
+            return None
+        times = ref.t_ns
+        if t_ns <= times[0]:
+            return _at_rest(ref.row(0), t_ns)
+        last = len(ref) - 1
+        if t_ns >= times[last]:
+            if t_ns == times[last]:
+                return ref.row(last)
+            complete = self.end_ns is not None and times[last] >= self.end_ns
+            return _at_rest(ref.row(last), t_ns) if complete else None
+        i = int(np.searchsorted(times, t_ns, side="left"))
+        if times[i] == t_ns:
+            return ref.row(i)
+        period = times[i] - times[i - 1]
+        if period > 4 * _median_period(times):
+            return None  # a chunk in between has not arrived yet
+        w = (t_ns - times[i - 1]) / period
+        lo, hi = ref.row(i - 1), ref.row(i)
+
+        def lerp(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+            return (1.0 - w) * a + w * b
+
+        tangent = lerp(lo.tangent, hi.tangent)
+        tangent /= np.linalg.norm(tangent, axis=-1, keepdims=True)
+        return Reference(np.array([t_ns], np.int64), lerp(lo.position, hi.position),
+                         lerp(lo.velocity, hi.velocity), lerp(lo.acceleration, hi.acceleration),
+                         tangent, lerp(lo.curvature, hi.curvature))
+
+
+def _median_period(times: NDArray[np.int64]) -> int:
+    return int(np.median(np.diff(times[: min(len(times), 64)]))) if len(times) > 1 else NS_PER_S
+
+
+def _at_rest(row: Reference, t_ns: int) -> Reference:
+    zero = np.zeros_like(row.velocity)
+    return Reference(np.array([t_ns], np.int64), row.position, zero, zero, row.tangent,
+                     np.zeros_like(row.curvature))

@@ -1,0 +1,229 @@
+"""``stage_driver``: samples the stage at a fixed rate, publishes ``/stage/position``, applies
+``/stage/command`` through the safety guard, reports on ``/diagnostics`` (docs/interfaces.md).
+
+Modes (``mode``, read-only):
+- ``realtime``: a wall-clock timer samples every ``1/control_rate``; the command answering sample k-1
+  is expected before tick k and is held during the period after it. A command that has not arrived
+  by then is counted late (reported on /diagnostics, never dropped from the statistics) and applied
+  when it arrives.
+- ``lockstep``: the driver owns ``/clock`` (simulated time). It publishes sample k, waits for the
+  command stamped t_k, then advances the stage one period: runs are deterministic and independent of
+  CPU load. While it waits it re-sends the sample every ``retransmit_period`` (wall clock), so a
+  sample sent before the controller was matched is not lost.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Mapping, Optional
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from ccc_paths import ros_util
+from ccc_paths.reference import NS_PER_S
+from ccc_stage_driver.backend import BACKENDS, make_backend
+from ccc_stage_driver.safety import CommandGuard, GuardConfig, GuardState, validate_guard_config
+
+GUARD_PARAMETERS = ("u_min_x", "u_min_y", "u_max_x", "u_max_y", "refuse_margin", "command_timeout",
+                    "safe_value_x", "safe_value_y", "ramp_rate")
+
+
+def guard_config_from_parameters(values: Mapping[str, Any]) -> GuardConfig:
+    return GuardConfig(u_min=(float(values["u_min_x"]), float(values["u_min_y"])),
+                       u_max=(float(values["u_max_x"]), float(values["u_max_y"])),
+                       refuse_margin=float(values["refuse_margin"]), timeout=float(values["command_timeout"]),
+                       safe_value=(float(values["safe_value_x"]), float(values["safe_value_y"])),
+                       ramp_rate=float(values["ramp_rate"]))
+
+
+def validate_guard_parameters(values: Mapping[str, Any]) -> Optional[str]:
+    try:
+        numbers = {name: float(values[name]) for name in GUARD_PARAMETERS}
+    except (TypeError, ValueError):
+        return "voltage limits, margins, timeout and ramp rate must be numbers"
+    bad = [name for name, value in numbers.items() if not math.isfinite(value)]
+    if bad:
+        return f"{', '.join(bad)} must be finite"
+    try:
+        return validate_guard_config(guard_config_from_parameters(values))
+    except ValueError as exc:
+        return str(exc)
+
+
+def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
+    msg = PointStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
+    return msg
+
+
+class StageDriver(Node):
+    def __init__(self) -> None:
+        super().__init__("stage_driver")
+        d = ros_util.declare
+        self.backend_name = d(self, "backend", "sim", "stage I/O backend", choices=BACKENDS, read_only=True)
+        self.mode = d(self, "mode", "realtime", "realtime: wall-clock sampling; lockstep: own /clock, advance on command",
+                      choices=("realtime", "lockstep"), read_only=True)
+        self.control_rate = d(self, "control_rate", 1000.0, "sampling/control rate (Hz)", low=100.0, high=50000.0,
+                              read_only=True)
+        model_file = d(self, "model_file", "", "sim backend: stage model YAML (empty: ccc_sim's config/stage.yaml)",
+                       read_only=True)
+        seed = d(self, "seed", 0, "sim backend: sensor-noise seed (same seed, same run)", low=0, high=2**31 - 1,
+                 read_only=True)
+        self.duration = d(self, "duration", 0.0, "stop sampling after this much stage time (s); 0 runs until stopped",
+                          low=0.0, high=1e6, read_only=True)
+        self.frame_id = d(self, "frame_id", "stage", "frame of the published positions", read_only=True)
+        self.retransmit_period = d(self, "retransmit_period", 0.2,
+                                   "lockstep: re-send the pending sample after this much wall time (s)",
+                                   low=0.01, high=10.0, read_only=True)
+        d(self, "u_min_x", 0.0, "lowest amplifier input, x (V)", low=-2.0, high=10.0)
+        d(self, "u_min_y", 0.0, "lowest amplifier input, y (V)", low=-2.0, high=10.0)
+        d(self, "u_max_x", 10.0, "highest amplifier input, x (V)", low=-2.0, high=10.0)
+        d(self, "u_max_y", 10.0, "highest amplifier input, y (V)", low=-2.0, high=10.0)
+        d(self, "refuse_margin", 0.5, "commands beyond the limits by more than this are refused (V)", low=0.0, high=12.0)
+        d(self, "command_timeout", 0.05, "no command for this long: ramp to the safe value, ERROR (s)",
+          low=1e-3, high=60.0)
+        d(self, "safe_value_x", 0.0, "output ramped to when commands stop, x (V)", low=-2.0, high=10.0)
+        d(self, "safe_value_y", 0.0, "output ramped to when commands stop, y (V)", low=-2.0, high=10.0)
+        d(self, "ramp_rate", 20.0, "slew of the safety ramp and of the recovery (V/s)", low=1e-3, high=1e6)
+        guard_values = ros_util.parameter_values(self, GUARD_PARAMETERS)
+        reason = validate_guard_parameters(guard_values)
+        if reason:
+            raise ValueError(f"invalid stage_driver parameters: {reason}")
+        config = guard_config_from_parameters(guard_values)
+        self.guard = CommandGuard(config, output=np.asarray(config.safe_value))
+        ros_util.install_validated_parameters(self, GUARD_PARAMETERS, validate_guard_parameters, self._apply_guard)
+        self.backend = make_backend(self.backend_name, self.control_rate, model_file, seed, self.guard.output)
+        self.backend.write(self.guard.output)
+
+        self.period_ns = NS_PER_S / self.control_rate
+        self.k = 0
+        self.sample_stamps: dict[int, int] = {}  # k -> stamp (ns) of the recent samples, for lateness
+        self.answered_k = -1
+        self.counts = {"samples": 0, "late_commands": 0, "refused_commands": 0, "unmatched_commands": 0}
+        self.finished = False
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._last_publish_wall = 0.0
+
+        self._position_pub = self.create_publisher(PointStamped, "/stage/position", ros_util.STREAM)
+        self._true_pub = self.create_publisher(PointStamped, "/stage/true_position", ros_util.STREAM)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Vector3Stamped, "/stage/command", self._on_command, ros_util.STREAM)
+        if self.mode == "lockstep":
+            self._clock_pub = self.create_publisher(ClockMsg, "/clock", ros_util.STREAM)
+            self.create_timer(self.retransmit_period, self._retransmit, clock=self._wall)
+            self._sample_and_publish()
+        else:
+            self.create_timer(1.0 / self.control_rate, self._tick)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
+
+    # helpers ------------------------------------------------------------------------------------
+    def _apply_guard(self, values: Mapping[str, Any]) -> None:
+        self.guard.config = guard_config_from_parameters(values)
+
+    def _stage_time_ns(self, k: int) -> int:
+        return round(k * self.period_ns)
+
+    def _sample_and_publish(self, stamp_ns: Optional[int] = None) -> None:
+        """Take sample k (the backend advances over the period just ended) and publish it."""
+        if self.duration and self._stage_time_ns(self.k) > self.duration * NS_PER_S + 1:
+            if not self.finished:
+                self.finished = True
+                self.get_logger().info(f"finished: {self.counts['samples']} samples ({self.duration} s of stage time)")
+            return
+        stamp_ns = self._stage_time_ns(self.k) if stamp_ns is None else stamp_ns
+        measured = self.backend.sample()
+        self.sample_stamps[self.k] = stamp_ns
+        self.sample_stamps.pop(self.k - 64, None)
+        self.counts["samples"] += 1
+        stamp = Time(nanoseconds=stamp_ns).to_msg()
+        if self.mode == "lockstep":
+            self._clock_pub.publish(ClockMsg(clock=stamp))
+        self._pending_msg = point_message(stamp, self.frame_id, measured)
+        self._position_pub.publish(self._pending_msg)
+        true_position = self.backend.true_position()
+        if true_position is not None:
+            self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
+        self._last_publish_wall = time.monotonic()
+
+    def _matching_sample(self, stamp_ns: int) -> Optional[int]:
+        for k in range(self.k, max(self.k - 64, -1), -1):
+            if self.sample_stamps.get(k) == stamp_ns:
+                return k
+        return None
+
+    # commands -----------------------------------------------------------------------------------
+    def _on_command(self, msg: Vector3Stamped) -> None:
+        k = self._matching_sample(Time.from_msg(msg.header.stamp).nanoseconds)
+        if k is None or k <= self.answered_k:
+            if k is None:
+                self.counts["unmatched_commands"] += 1
+            return  # a duplicate answer to a retransmitted sample, or one for no sample of ours
+        self.answered_k = k
+        now_s = self._stage_time_ns(k) / NS_PER_S if self.mode == "lockstep" else self.get_clock().now().nanoseconds / NS_PER_S
+        reason = self.guard.offer((msg.vector.x, msg.vector.y), now_s)
+        if reason:
+            self.counts["refused_commands"] += 1
+            self.get_logger().error(f"refused command for sample {k}: {reason}; holding the last output",
+                                    throttle_duration_sec=1.0)
+        if self.mode == "lockstep" and k == self.k and not self.finished:
+            self.backend.write(self.guard.update(now_s, 1.0 / self.control_rate))
+            self.k += 1
+            self._sample_and_publish()
+
+    def _retransmit(self) -> None:
+        waiting = self.answered_k < self.k and not self.finished
+        if waiting and time.monotonic() - self._last_publish_wall >= self.retransmit_period:
+            self._clock_pub.publish(ClockMsg(clock=self._pending_msg.header.stamp))
+            self._position_pub.publish(self._pending_msg)
+            self._last_publish_wall = time.monotonic()
+
+    # real time ----------------------------------------------------------------------------------
+    def _tick(self) -> None:
+        if self.finished:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if self.counts["samples"]:
+            if self.answered_k < self.k:
+                self.counts["late_commands"] += 1  # the answer to the previous sample missed its period
+            self.k += 1
+        self._sample_and_publish(now_ns)
+        self.backend.write(self.guard.update(now_ns / NS_PER_S, 1.0 / self.control_rate))
+
+    # diagnostics --------------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name="stage_driver: stage", hardware_id=f"{self.backend_name} backend")
+        if self.guard.state is GuardState.STALE:
+            status.level, status.message = DiagnosticStatus.ERROR, (
+                f"no command for {self.guard.config.timeout} s: output ramping to the safe value")
+        elif self.guard.state is GuardState.RECOVERING:
+            status.level, status.message = DiagnosticStatus.WARN, "commands resumed: output slewing back"
+        elif self.mode == "lockstep" and self.answered_k < self.k and not self.finished and self.k > 0 and \
+                time.monotonic() - self._last_publish_wall > 1.0:
+            status.level, status.message = DiagnosticStatus.WARN, f"lockstep: waiting for the command of sample {self.k}"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "finished" if self.finished else "sampling"
+        samples = self.counts["samples"]
+        values = dict(self.counts, mode=self.mode, state=self.guard.state.value, stale_events=self.guard.stale_events,
+                      late_fraction=self.counts["late_commands"] / samples if samples else 0.0,
+                      stage_time=self._stage_time_ns(self.k) / NS_PER_S,
+                      output_x=self.guard.output[0], output_y=self.guard.output[1])
+        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
+
+
+def main(args: Optional[list[str]] = None) -> None:
+    ros_util.run(StageDriver, args, spin=ros_util.spin_events)
+
+
+if __name__ == "__main__":
+    main()
