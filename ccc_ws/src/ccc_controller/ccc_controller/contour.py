@@ -54,16 +54,27 @@ class ContourError:
     signed: FloatArray
 
 
-def _path_components(error: FloatArray, tangent: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Split e into ``e_t = e . t`` and ``e_n = e . n`` (m) and return the left normal ``n = (-t_y, t_x)``."""
+def _path_components(error: FloatArray, tangent: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Split e into ``e_t = e . t`` and ``e_n = e . n = e_y t_x - e_x t_y`` (m), n the left normal."""
     tangent_x = tangent[..., 0]
     tangent_y = tangent[..., 1]
     error_x = error[..., 0]
     error_y = error[..., 1]
     along = error_x * tangent_x + error_y * tangent_y
     normal_component = error_y * tangent_x - error_x * tangent_y
-    normal = np.stack((-tangent_y, tangent_x), axis=-1)
-    return along, normal_component, normal
+    return along, normal_component
+
+
+def _along_normal(signed: FloatArray, tangent: FloatArray) -> FloatArray:
+    """``eps_n * n`` with ``n = (-t_y, t_x)`` (m).
+
+    Written column by column: numpy broadcasting a ``(B, 1)`` operand against ``(..., 2)`` runs its
+    inner loop over the axis of length 2, about 10x slower than these two length-B products.
+    """
+    vector = np.empty(np.broadcast_shapes(signed.shape, tangent.shape[:-1]) + (2,))
+    np.multiply(signed, -tangent[..., 1], out=vector[..., 0])
+    np.multiply(signed, tangent[..., 0], out=vector[..., 1])
+    return vector
 
 
 def _signed_linear(along: FloatArray, normal_component: FloatArray, curvature: FloatArray) -> FloatArray:
@@ -139,7 +150,7 @@ def estimate_contour_error(
         if not np.isfinite(curvature_array).all():
             raise ValueError("curvature contains NaN or inf; pass the signed curvature in 1/m (0 on a line)")
         _check_unit(tangent_array)
-    along, normal_component, normal = _path_components(error_array, tangent_array)
+    along, normal_component = _path_components(error_array, tangent_array)
     try:
         signed = _SIGNED_ESTIMATES[method](along, normal_component, curvature_array)
     except ValueError as broadcast_error:
@@ -147,7 +158,7 @@ def estimate_contour_error(
             f"curvature shape {curvature_array.shape} does not broadcast with the error/tangent shape "
             f"{along.shape}; pass one curvature per point"
         ) from broadcast_error
-    return ContourError(vector=signed[..., np.newaxis] * normal, signed=signed)
+    return ContourError(vector=_along_normal(signed, tangent_array), signed=signed)
 
 
 def contour_error_linear(error: ArrayLike, tangent: ArrayLike) -> ContourError:

@@ -198,19 +198,59 @@ class _Sample:
     error: FloatArray
 
 
-def _law_terms(config: ControllerConfig, gains: Gains, sample: _Sample) -> tuple[FloatArray, ContourError, FloatArray | None]:
-    """Non-integral part of ``v_k``: ``kp e + kd eps`` (kd term only with cross-coupling) ``+ u_ff`` (V).
+@dataclass(frozen=True, eq=False)
+class _Coefficients:
+    """Gains and limits repeated to the full ``(B, 2)`` batch shape.
 
-    Also returns the contour error and ``u_ff`` (None when both feed-forward gains are 0).
+    numpy broadcasting a ``(2,)`` operand over ``(B, 2)`` runs its inner loop over the axis of length
+    2, about 10x slower than an elementwise product of two contiguous ``(B, 2)`` arrays; repeating the
+    per-axis values once per change keeps ``step()`` at a few microseconds per operation.
     """
-    contour = estimate_contour_error(config.estimator, sample.error, sample.tangent, sample.curvature, validate=False)
-    terms = gains.kp * sample.error
-    if config.cross_coupling:
-        terms = terms + gains.kd * contour.vector
+
+    kp: FloatArray
+    kd: FloatArray | None
+    ki_dt: FloatArray
+    u_min: FloatArray
+    u_max: FloatArray
+    ff_position_gain: FloatArray | None
+    ff_velocity_gain: FloatArray | None
+
+
+def _full(value: FloatArray, shape: tuple[int, int]) -> FloatArray:
+    """``value`` of shape ``(2,)`` or ``shape`` as a C-contiguous array of ``shape``."""
+    if value.shape == shape:
+        return value
+    return np.repeat(value.reshape(1, 2), shape[0], axis=0)
+
+
+def _coefficients(config: ControllerConfig, gains: Gains, shape: tuple[int, int]) -> _Coefficients:
+    ki_dt = np.asarray(gains.ki) * config.dt
+    return _Coefficients(
+        kp=_full(np.asarray(gains.kp), shape),
+        kd=_full(np.asarray(gains.kd), shape) if config.cross_coupling else None,
+        ki_dt=_full(ki_dt, shape),
+        u_min=_full(np.asarray(config.u_min), shape),
+        u_max=_full(np.asarray(config.u_max), shape),
+        ff_position_gain=_full(np.asarray(config.ff_position_gain), shape) if config.has_feedforward else None,
+        ff_velocity_gain=_full(np.asarray(config.ff_velocity_gain), shape) if config.has_feedforward else None,
+    )
+
+
+def _law_terms(
+    estimator: str, coefficients: _Coefficients, sample: _Sample
+) -> tuple[FloatArray, ContourError, FloatArray | None]:
+    """Non-integral part of ``v_k``: ``kp e + kd eps + u_ff`` (V; the kd term only with cross-coupling).
+
+    Also returns the contour error and ``u_ff = kpos P + kvel dP/dt`` (None when both feed-forward gains are 0).
+    """
+    contour = estimate_contour_error(estimator, sample.error, sample.tangent, sample.curvature, validate=False)
+    terms = coefficients.kp * sample.error
+    if coefficients.kd is not None:
+        terms += coefficients.kd * contour.vector
     feedforward = None
-    if config.has_feedforward:
-        feedforward = config.ff_position_gain * sample.reference + config.ff_velocity_gain * sample.reference_velocity
-        terms = terms + feedforward
+    if coefficients.ff_position_gain is not None and coefficients.ff_velocity_gain is not None:
+        feedforward = coefficients.ff_position_gain * sample.reference + coefficients.ff_velocity_gain * sample.reference_velocity
+        terms += feedforward
     return terms, contour, feedforward
 
 
@@ -225,11 +265,12 @@ class CrossCouplingController:
         if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
             raise ValueError(f"batch must be a positive int or None; got {batch!r}")
         self._unbatched = batch is None and gains.batch is None
-        self._batch = 1 if self._unbatched else (batch if batch is not None else gains.batch)
-        self._shape: tuple[int, int] = (self._batch, 2)  # type: ignore[assignment]
+        self._batch: int = 1 if self._unbatched else (batch if batch is not None else gains.batch)  # type: ignore[assignment]
+        self._shape: tuple[int, int] = (self._batch, 2)
         self._check_gains_batch(gains)
         self._config = config
         self._gains = gains
+        self._coefficients = _coefficients(config, gains, self._shape)
         self._integrator: FloatArray = np.zeros(self._shape)
         self._last: _Sample | None = None
         self._awaiting_first_sample = True
@@ -255,13 +296,13 @@ class CrossCouplingController:
         return ControllerState(integrator=self._unbatch(self._integrator.copy()), samples=self._samples)
 
     def _check_gains_batch(self, gains: Gains) -> None:
+        if self._unbatched and gains.batch is not None:
+            raise ValueError("this controller is unbatched; give (2,) gains or build a batched controller")
         if gains.batch is not None and gains.batch != self._batch:
             raise ValueError(
                 f"gains are batched for B = {gains.batch} but the controller runs B = {self._batch}; "
                 "give (2,) gains or (B, 2) with the controller's B"
             )
-        if self._unbatched and gains.batch is not None:
-            raise ValueError("this controller is unbatched; give (2,) gains or build a batched controller")
 
     def _unbatch(self, array: FloatArray) -> FloatArray:
         return array[0, ...] if self._unbatched else array
@@ -276,26 +317,33 @@ class CrossCouplingController:
         """
         initial = self._config.u_initial if u_initial is None else np.asarray(u_initial, dtype=np.float64)
         _check_initial_output(initial, self._shape, self._config.u_min, self._config.u_max)  # type: ignore[arg-type]
-        self._integrator = np.broadcast_to(initial, self._shape).copy()
+        self._integrator = _full(initial, self._shape).copy()  # type: ignore[arg-type]
         self._last = None
         self._awaiting_first_sample = True
         self._samples = 0
 
+    def _absorb_change(self, estimator: str, coefficients: _Coefficients) -> None:
+        """Bumpless transfer: ``I <- I + T_old - T_new``, both terms evaluated at the last sample."""
+        if self._last is None:
+            return
+        old_terms, _, _ = _law_terms(self._config.estimator, self._coefficients, self._last)
+        new_terms, _, _ = _law_terms(estimator, coefficients, self._last)
+        self._integrator = self._integrator + (old_terms - new_terms)
+
     def set_gains(self, gains: Gains) -> None:
         """Switch to ``gains`` from the next step, bumplessly.
 
-        With ``T(gains) = kp e + kd eps`` at the last sample, the integrator absorbs
+        With ``T = kp e + kd eps (+ u_ff)`` at the last sample, the integrator absorbs
         ``I <- I + T_old - T_new``, so the next unsaturated output equals the one the old gains would have
         given for the same next error, except for ``(kp_new - kp_old) (e_{k+1} - e_k)`` and the same
         for ``kd``: the new gains act on the change of error only. ``ki`` needs no correction (the
-        integrator holds ``sum ki dt e``).
+        integrator holds ``sum ki dt e``, so only future errors see the new ``ki``).
         """
         self._check_gains_batch(gains)
-        if self._last is not None:
-            old_terms, _, _ = _law_terms(self._config, self._gains, self._last)
-            new_terms, _, _ = _law_terms(self._config, gains, self._last)
-            self._integrator = self._integrator + (old_terms - new_terms)
+        coefficients = _coefficients(self._config, gains, self._shape)
+        self._absorb_change(self._config.estimator, coefficients)
         self._gains = gains
+        self._coefficients = coefficients
 
     def set_config(self, config: ControllerConfig) -> None:
         """Switch to ``config`` from the next step, bumplessly (cross-coupling on/off, estimator, feed-forward).
@@ -304,11 +352,10 @@ class CrossCouplingController:
         last sample under each configuration. New limits, anti-windup mode and ``dt`` apply from the next
         step; ``config.u_initial`` only at the next ``reset()``.
         """
-        if self._last is not None:
-            old_terms, _, _ = _law_terms(self._config, self._gains, self._last)
-            new_terms, _, _ = _law_terms(config, self._gains, self._last)
-            self._integrator = self._integrator + (old_terms - new_terms)
+        coefficients = _coefficients(config, self._gains, self._shape)
+        self._absorb_change(config.estimator, coefficients)
         self._config = config
+        self._coefficients = coefficients
 
     def _vectors(self, name: str, value: ArrayLike) -> FloatArray:
         array = np.asarray(value, dtype=np.float64)
@@ -340,9 +387,11 @@ class CrossCouplingController:
         curvature (1/m) at ``P_k``, and the measured position ``A_k`` (m).
 
         Point inputs have shape ``(2,)`` or ``(B, 2)`` (a ``(2,)`` input is shared by the batch), the
-        curvature ``()`` or ``(B,)``. A non-finite or mis-shaped input raises ``ValueError`` naming it and
-        leaves the state untouched, so the caller can hold the last command.
+        curvature ``()`` or ``(B,)``. A non-finite or mis-shaped input (or a tangent that is not a unit
+        vector) raises ``ValueError`` naming it and leaves the state untouched, so the caller can hold
+        the last command.
         """
+        shape = self._shape
         sample_reference = self._vectors("reference", reference)
         sample_velocity = self._vectors("reference_velocity", reference_velocity)
         sample_tangent = self._vectors("tangent", tangent)
@@ -353,36 +402,35 @@ class CrossCouplingController:
             raise ValueError(
                 f"tangent must be a unit vector (max ||t|^2 - 1| = {worst_norm:.3g}); sample rejected, state unchanged"
             )
-        error = sample_reference - sample_measured
-        if error.shape != self._shape:
-            error = np.broadcast_to(error, self._shape)
         sample = _Sample(
-            reference=sample_reference.copy(),
-            reference_velocity=sample_velocity.copy(),
-            tangent=sample_tangent.copy(),
+            reference=_full(sample_reference, shape).copy(),
+            reference_velocity=_full(sample_velocity, shape).copy(),
+            tangent=_full(sample_tangent, shape).copy(),
             curvature=sample_curvature.copy(),
-            error=error,
+            error=_full(sample_reference, shape) - _full(sample_measured, shape),
         )
         config = self._config
-        gains = self._gains
-        terms, contour, feedforward = _law_terms(config, gains, sample)
+        coefficients = self._coefficients
+        terms, contour, feedforward = _law_terms(config.estimator, coefficients, sample)
 
         integrator_before = self._integrator
         if self._awaiting_first_sample and feedforward is not None:
             integrator_before = integrator_before - feedforward
-        increment = (gains.ki * config.dt) * error
+        increment = coefficients.ki_dt * sample.error
         integrator = integrator_before + increment
         unsaturated = terms + integrator
-        command = np.minimum(np.maximum(unsaturated, config.u_min), config.u_max)
+        command = np.minimum(np.maximum(unsaturated, coefficients.u_min), coefficients.u_max)
 
         if config.anti_windup == "conditional":
-            winding = ((unsaturated > config.u_max) & (increment > 0.0)) | ((unsaturated < config.u_min) & (increment < 0.0))
+            winding = ((unsaturated > coefficients.u_max) & (increment > 0.0)) | (
+                (unsaturated < coefficients.u_min) & (increment < 0.0)
+            )
             if winding.any():
                 integrator = np.where(winding, integrator_before, integrator)
                 unsaturated = terms + integrator
-                command = np.minimum(np.maximum(unsaturated, config.u_min), config.u_max)
+                command = np.minimum(np.maximum(unsaturated, coefficients.u_min), coefficients.u_max)
         elif config.anti_windup == "back_calculation":
-            integrator = integrator + (config.dt / config.tracking_time_constant) * (command - unsaturated)  # type: ignore[operator]
+            integrator += (config.dt / config.tracking_time_constant) * (command - unsaturated)  # type: ignore[operator]
 
         self._integrator = integrator
         self._last = sample
@@ -391,7 +439,7 @@ class CrossCouplingController:
         return ControlOutput(
             command=self._unbatch(command),
             unsaturated=self._unbatch(unsaturated),
-            error=self._unbatch(np.array(error)),
+            error=self._unbatch(sample.error.copy()),
             contour=ContourError(vector=self._unbatch(contour.vector), signed=self._unbatch(contour.signed)),
             saturated=self._unbatch(command != unsaturated),
         )

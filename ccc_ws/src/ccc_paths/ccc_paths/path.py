@@ -69,7 +69,9 @@ def _check_profile(profile: Any, ramp_fraction: Any, what: str) -> float:
         raise ValueError(f"{what}: profile must be one of {PROFILES}, got {profile!r}")
     ramp = _finite_float(ramp_fraction, f"{what}: ramp_fraction")
     if not 0.0 < ramp <= 0.5:
-        raise ValueError(f"{what}: ramp_fraction must be in (0, 0.5] (fraction of the duration per blend), got {ramp!r}")
+        raise ValueError(
+            f"{what}: ramp_fraction must be in (0, 0.5] (fraction of the duration per blend), got {ramp!r}"
+        )
     return ramp
 
 
@@ -506,12 +508,13 @@ class Path:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Path:
-        """Inverse of to_dict (exact round trip); raises ValueError naming the wrong field and segment."""
+        """Inverse of to_dict (exact round trip); raises ValueError naming the wrong field and segment.
+
+        Top-level keys other than format, t0 and segments are metadata (e.g. what the trajectory
+        publisher adds to /ccc/path_description) and are ignored; unknown segment fields are errors.
+        """
         if not isinstance(data, Mapping):
             raise ValueError(f"a path description must be a mapping, got {type(data).__name__}")
-        unknown = set(data) - {"format", "t0", "segments"}
-        if unknown:
-            raise ValueError(f"path description has unknown keys {sorted(unknown)}; expected format, t0, segments")
         if data.get("format") != PATH_FORMAT:
             raise ValueError(f"path description field 'format' must be {PATH_FORMAT!r}, got {data.get('format')!r}")
         if "t0" not in data:
@@ -554,7 +557,9 @@ def _distance_to_segment(points: FloatArray, segment: Segment) -> FloatArray:
     travelled = np.mod(math.copysign(1.0, segment.sweep) * (polar - segment.start_angle), 2.0 * math.pi)
     to_start = points - np.asarray(segment.start_point)
     to_end = points - np.asarray(segment.end_point)
-    endpoint_distance = np.minimum(np.hypot(to_start[..., 0], to_start[..., 1]), np.hypot(to_end[..., 0], to_end[..., 1]))
+    endpoint_distance = np.minimum(
+        np.hypot(to_start[..., 0], to_start[..., 1]), np.hypot(to_end[..., 0], to_end[..., 1])
+    )
     return np.where(travelled <= abs(segment.sweep), radial_distance, endpoint_distance)
 
 
@@ -566,7 +571,12 @@ def _segment_to_dict(segment: Segment) -> dict[str, Any]:
         "profile": segment.profile,
     }
     if isinstance(segment, LineSegment):
-        return {**common, "ramp_fraction": segment.ramp_fraction, "start": list(segment.start), "end": list(segment.end)}
+        return {
+            **common,
+            "ramp_fraction": segment.ramp_fraction,
+            "start": list(segment.start),
+            "end": list(segment.end),
+        }
     if isinstance(segment, ArcSegment):
         return {
             **common,

@@ -84,7 +84,8 @@ class PresetParams:
         for axis, coordinate in zip("xy", self.rest):
             if not 0.0 <= coordinate <= self.sensor_range:
                 raise ValueError(
-                    f"rest {axis} = {coordinate * 1e6:g} um is outside the sensor range 0..{self.sensor_range * 1e6:g} um"
+                    f"rest {axis} = {coordinate * 1e6:g} um is outside the sensor range "
+                    f"0..{self.sensor_range * 1e6:g} um"
                 )
 
     @property

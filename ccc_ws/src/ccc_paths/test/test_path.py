@@ -183,7 +183,8 @@ def test_circle_returns_to_its_start_after_each_turn() -> None:
     start = np.array(path.segments[0].start_point)
     positions = path.sample(3.0 + np.arange(5.0)).position
     assert np.max(np.abs(positions - start)) < 1e-17
-    assert np.max(np.abs(path.sample(3.5).position - start)) == pytest.approx(2 * RADIUS * math.cos(math.pi / 4), rel=1e-12)
+    half_turn_away = np.max(np.abs(path.sample(3.5).position - start))
+    assert half_turn_away == pytest.approx(2 * RADIUS * math.cos(math.pi / 4), rel=1e-12)
 
 
 def test_holds_the_end_points_outside_the_path_times() -> None:
@@ -350,6 +351,8 @@ def test_to_dict_from_dict_round_trip_through_json_is_exact() -> None:
         np.testing.assert_array_equal(rebuilt.sample(times).position, path.sample(times).position)
     preset = build_preset("tangent_circle", t0=12.25)
     assert Path.from_dict(json.loads(json.dumps(preset.to_dict()))) == preset
+    with_metadata = {**preset.to_dict(), "t0_ns": 12_250_000_000, "preset": "tangent_circle"}
+    assert Path.from_dict(with_metadata) == preset
 
 
 def _with(data: dict, index: int, **changes) -> dict:
@@ -369,7 +372,6 @@ def _with(data: dict, index: int, **changes) -> dict:
         (lambda d: {k: v for k, v in d.items() if k != "t0"}, "'t0'"),
         (lambda d: {**d, "t0": "soon"}, "'t0' must be a real number"),
         (lambda d: {**d, "segments": "line"}, "'segments' must be a list"),
-        (lambda d: {**d, "extra": 1}, "unknown keys"),
         (lambda d: _with(d, 2, kind="spline"), "segment 2: field 'kind'"),
         (lambda d: _with(d, 2, radius=None), r"segment 2 \(arc\): missing field.*radius"),
         (lambda d: _with(d, 2, radius="big"), r"segment 2 \(arc\): field 'radius' must be a real number"),

@@ -172,3 +172,15 @@ def test_params_round_trip_through_dict() -> None:
     assert isinstance(from_yaml.turns, int) and from_yaml.bias == (25e-6, 25e-6)
     with pytest.raises(ValueError, match=r"unknown preset parameter\(s\) \['radius'\]"):
         preset_params_from_dict({"radius": 400e-9})
+
+
+def test_epoch_start_time_costs_only_picometres() -> None:
+    # The trajectory publisher starts paths at epoch seconds, where a float resolves 2.4e-7 s.
+    t0 = 1_765_000_000.123456789
+    relative = build_preset("line_circle")
+    epoch = build_preset("line_circle", t0=t0)
+    times = np.arange(0.0, 9.0, 1e-3)
+    error = np.abs(epoch.sample(t0 + times).position - relative.sample(times).position)
+    assert np.max(error) < 5e-12  # m; the 22 um/s approach dominates
+    circle = (times > 5.0) & (times < 9.0)
+    assert np.max(error[circle]) < 1e-12

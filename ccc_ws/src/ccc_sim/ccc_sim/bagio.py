@@ -184,10 +184,17 @@ class _UnfinishedMcapReader(McapReader):
         yield from self.messages_scan(connections, start, stop)
 
 
-def _type_hash_of(connection: Connection) -> str:
-    if connection.digest.startswith("RIHS01_"):
-        return connection.digest
-    return ""
+def _channel_type_hashes(storage: StorageReader) -> dict[int, str]:
+    """Channel id -> RIHS01 hash from the MCAP channels' ``topic_type_hash`` metadata (Jazzy writes it)."""
+    hashes: dict[int, str] = {}
+    if isinstance(storage, McapReader):
+        for channel_id, channel in storage.channels.items():
+            entries = BytesIO(channel.metadata)
+            while entries.tell() < len(channel.metadata):
+                key, value = read_string(entries), read_string(entries)
+                if key == "topic_type_hash" and value.startswith("RIHS01_"):
+                    hashes[channel_id] = value
+    return hashes
 
 
 class BagReader:
@@ -223,11 +230,12 @@ class BagReader:
             raise BagReadError(f"{path}: does not exist; pass a rosbag2 bag folder or a .mcap/.db3 file")
         notes: list[str] = []
         version: Optional[int] = None
+        metadata_hashes: dict[str, str] = {}
         if path.is_dir():
             metadata_file = path / "metadata.yaml"
             files: list[Path]
             if metadata_file.exists():
-                version = _metadata_version(metadata_file)
+                version, metadata_hashes = _read_metadata(metadata_file)
                 try:
                     directory = DirectoryReader(path)
                     directory.open()
@@ -266,7 +274,7 @@ class BagReader:
             layout=layout,
             storage="+".join(storages),
             metadata_version=version,
-            topics=self._topics(),
+            topics=self._topics(metadata_hashes),
             notes=tuple(notes),
         )
 
@@ -287,9 +295,10 @@ class BagReader:
                         raise
                     storage = _UnfinishedMcapReader(file)
                     storage.open()
+                    dropped = storage.dropped_bytes
                     notes.append(
-                        f"{file.name}: no MCAP summary/footer (writer was killed); recovered the complete "
-                        f"records, dropped {storage.dropped_bytes} bytes of an unfinished chunk"
+                        f"{file.name}: no MCAP summary/footer (the writer was killed); read its complete records"
+                        + (f", dropped the last {dropped} bytes (an unfinished record)" if dropped else "")
                     )
         except ReaderError as error:
             raise BagReadError(
@@ -302,15 +311,19 @@ class BagReader:
         self._stack.callback(storage.close)
         return storage
 
-    def _topics(self) -> tuple[TopicInfo, ...]:
+    def _topics(self, metadata_hashes: dict[str, str]) -> tuple[TopicInfo, ...]:
         by_name: dict[str, TopicInfo] = {}
         for storage in self._storages:
+            channel_hashes = _channel_type_hashes(storage)
             for connection in storage.connections:
                 known = by_name.get(connection.topic)
                 count = connection.msgcount + (known.message_count if known else 0)
-                by_name[connection.topic] = TopicInfo(
-                    connection.topic, connection.msgtype, count, _type_hash_of(connection) or (known.type_hash if known else "")
+                type_hash = (
+                    channel_hashes.get(connection.id)
+                    or metadata_hashes.get(connection.topic)
+                    or (known.type_hash if known else "")
                 )
+                by_name[connection.topic] = TopicInfo(connection.topic, connection.msgtype, count, type_hash)
         return tuple(by_name[name] for name in sorted(by_name))
 
     def raw_messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
@@ -352,13 +365,18 @@ def _storage_files_in(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix in (".mcap", ".db3"))
 
 
-def _metadata_version(metadata_file: Path) -> Optional[int]:
+def _read_metadata(metadata_file: Path) -> tuple[Optional[int], dict[str, str]]:
+    """(version, topic -> type_description_hash) of a ``metadata.yaml``; (None, {}) where unreadable."""
     try:
-        document = yaml.safe_load(metadata_file.read_text())
-        version = document["rosbag2_bagfile_information"]["version"]
-    except (OSError, yaml.YAMLError, KeyError, TypeError):
-        return None
-    return version if isinstance(version, int) else None
+        information = yaml.safe_load(metadata_file.read_text())["rosbag2_bagfile_information"]
+        version = information.get("version")
+        hashes = {
+            entry["topic_metadata"]["name"]: entry["topic_metadata"].get("type_description_hash", "")
+            for entry in information.get("topics_with_message_count") or []
+        }
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
+        return None, {}
+    return (version if isinstance(version, int) else None), {k: v for k, v in hashes.items() if v}
 
 
 def _one_line(error: BaseException) -> str:

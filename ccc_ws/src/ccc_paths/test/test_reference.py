@@ -1,0 +1,78 @@
+"""The wire form of the reference and the controller-side buffer (ROS-free)."""
+import numpy as np
+
+from ccc_paths.presets import PresetParams, build_preset
+from ccc_paths.reference import (NS_PER_S, Reference, ReferenceBuffer, decode_curvature, decode_heading,
+                                 encode_heading, encode_heading_rate, reference_from_path, sample_times_ns)
+
+RATE = 1000.0
+
+
+def test_sample_times_are_integer_nanoseconds_on_the_grid():
+    t = sample_times_ns(5, 3000.0, 4)
+    assert t.tolist() == [5, 5 + 333_333, 5 + 666_667, 5 + 1_000_000]
+
+
+def test_heading_and_curvature_survive_the_encoding():
+    angles = np.linspace(-np.pi + 1e-3, np.pi - 1e-3, 101)
+    tangent = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    np.testing.assert_allclose(decode_heading(encode_heading(tangent)), tangent, atol=1e-15)
+    velocity = tangent * 2.5e-6
+    curvature = np.full(101, 1 / 400e-9)
+    np.testing.assert_allclose(decode_curvature(encode_heading_rate(curvature, velocity), velocity), curvature,
+                               rtol=1e-15)
+    assert decode_curvature(np.array([0.0]), np.zeros((1, 2)))[0] == 0.0  # at rest: no curvature
+
+
+def test_reference_from_path_matches_the_path_to_rounding():
+    path = build_preset("line_circle", PresetParams())
+    n = int(path.duration * RATE) + 1
+    ref = reference_from_path(path, sample_times_ns(0, RATE, n))
+    sample = path.sample(np.arange(n) / RATE)
+    np.testing.assert_allclose(ref.position, sample.position, atol=1e-18)
+    np.testing.assert_allclose(ref.tangent, sample.tangent, atol=1e-14)
+    moving = np.hypot(*sample.velocity.T) > 0
+    np.testing.assert_allclose(ref.curvature[moving], sample.curvature[moving], rtol=1e-12)
+
+
+def chunked_buffer(ref: Reference, size: int, skip: int | None = None) -> ReferenceBuffer:
+    buffer = ReferenceBuffer()
+    for i, start in enumerate(range(0, len(ref), size)):
+        if i != skip:
+            rows = slice(start, start + size)
+            buffer.insert(0, Reference(*(getattr(ref, f)[rows] for f in
+                                         ("t_ns", "position", "velocity", "acceleration", "tangent", "curvature"))))
+    return buffer
+
+
+def test_buffer_lookup_exact_interpolated_held_and_missing():
+    path = build_preset("tangent_circle", PresetParams())
+    n = int(path.duration * RATE) + 1
+    ref = reference_from_path(path, sample_times_ns(0, RATE, n))
+    buffer = chunked_buffer(ref, 1000)
+    exact = buffer.lookup(int(ref.t_ns[4321]))
+    np.testing.assert_array_equal(exact.position, ref.position[4321:4322])
+    mid = buffer.lookup(int(ref.t_ns[4321]) + 500_000)
+    np.testing.assert_allclose(mid.position[0], ref.position[4321:4323].mean(axis=0), atol=1e-18)
+    before = buffer.lookup(-NS_PER_S)
+    np.testing.assert_array_equal(before.position, ref.position[:1])
+    assert not before.velocity.any()
+    end = int(ref.t_ns[-1])
+    assert buffer.lookup(end + 10 * 1_000_000) is None  # the end is not announced yet: wait
+    buffer.set_end(0, end)
+    held = buffer.lookup(end + 10 * 1_000_000)
+    np.testing.assert_array_equal(held.position, ref.position[-1:])
+    assert not held.velocity.any()
+    gap = chunked_buffer(ref, 1000, skip=3)
+    assert gap.lookup(int(ref.t_ns[3500])) is None  # that chunk has not arrived: wait
+
+
+def test_a_new_trajectory_replaces_the_old_one():
+    path = build_preset("line_circle", PresetParams())
+    ref = reference_from_path(path, sample_times_ns(0, RATE, 100))
+    buffer = chunked_buffer(ref, 50)
+    later = Reference(ref.t_ns + 10 * NS_PER_S, ref.position + 1e-6, ref.velocity, ref.acceleration, ref.tangent,
+                      ref.curvature)
+    buffer.insert(10 * NS_PER_S, later)
+    assert buffer.t0_ns == 10 * NS_PER_S and len(buffer.samples) == 100
+    np.testing.assert_array_equal(buffer.lookup(10 * NS_PER_S).position, later.position[:1])
