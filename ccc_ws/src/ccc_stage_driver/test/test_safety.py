@@ -43,8 +43,10 @@ def test_stale_commands_ramp_to_the_safe_value_at_the_ramp_rate_then_recover_wit
     np.testing.assert_allclose(outputs[-1], [0.0, 0.0])
     # held for the timeout, then 4 V at 20 V/s takes 0.2 s
     assert outputs[48, 0] == 4.0 and outputs[260, 0] == 0.0
-    g.offer((1.0, 0.5), t)
-    recovering = [g.update(t + k * DT, DT) for k in range(1, 200)]
+    recovering = []
+    for k in range(1, 200):  # commands resume, one per sample
+        g.offer((1.0, 0.5), t + k * DT)
+        recovering.append(g.update(t + k * DT, DT))
     assert g.state is GuardState.OK
     assert np.max(np.abs(np.diff(np.array(recovering), axis=0))) <= 20.0 * DT + 1e-12
     np.testing.assert_allclose(recovering[-1], [1.0, 0.5])
