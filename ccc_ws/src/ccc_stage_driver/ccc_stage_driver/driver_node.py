@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Any, Mapping, Optional
 
 import numpy as np
@@ -106,6 +107,8 @@ class StageDriver(Node):
         self.period_ns = NS_PER_S / self.control_rate
         self.k = 0
         self.sample_stamps: dict[int, int] = {}  # k -> stamp (ns) of the recent samples, for lateness
+        self._published_at: dict[int, float] = {}  # k -> monotonic wall time the sample went out
+        self.latencies = deque(maxlen=5000)  # round trips sample -> command (s), the newest
         self.answered_k = -1
         self.counts = {"samples": 0, "late_commands": 0, "refused_commands": 0, "unmatched_commands": 0}
         self.finished = False
@@ -142,6 +145,7 @@ class StageDriver(Node):
         measured = self.backend.sample()
         self.sample_stamps[self.k] = stamp_ns
         self.sample_stamps.pop(self.k - 64, None)
+        self._published_at.pop(self.k - 64, None)
         self.counts["samples"] += 1
         stamp = Time(nanoseconds=stamp_ns).to_msg()
         if self.mode == "lockstep":
@@ -152,6 +156,7 @@ class StageDriver(Node):
         if true_position is not None:
             self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
         self._last_publish_wall = time.monotonic()
+        self._published_at.setdefault(self.k, self._last_publish_wall)
 
     def _matching_sample(self, stamp_ns: int) -> Optional[int]:
         for k in range(self.k, max(self.k - 64, -1), -1):
@@ -167,6 +172,8 @@ class StageDriver(Node):
                 self.counts["unmatched_commands"] += 1
             return  # a duplicate answer to a retransmitted sample, or one for no sample of ours
         self.answered_k = k
+        if k in self._published_at:
+            self.latencies.append(time.monotonic() - self._published_at[k])
         now_s = self._stage_time_ns(k) / NS_PER_S if self.mode == "lockstep" else self.get_clock().now().nanoseconds / NS_PER_S
         reason = self.guard.offer((msg.vector.x, msg.vector.y), now_s)
         if reason:
@@ -215,6 +222,10 @@ class StageDriver(Node):
                       late_fraction=self.counts["late_commands"] / samples if samples else 0.0,
                       stage_time=self._stage_time_ns(self.k) / NS_PER_S,
                       output_x=self.guard.output[0], output_y=self.guard.output[1])
+        if self.latencies:
+            p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99]) * 1e3
+            values.update(latency_p50_ms=round(p50, 4), latency_p99_ms=round(p99, 4),
+                          latency_max_ms=round(max(self.latencies) * 1e3, 4))
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
