@@ -107,7 +107,8 @@ def lockstep(seconds: float) -> dict:
     env = private_ros_env()
     client = GraphClient(env)
     positions = client.collect(PointStamped, "/stage/position", STREAM)
-    processes = start_suite(lockstep=True, env=env, echo=False, overrides={"stage_driver": {"duration": seconds}})
+    processes = start_suite(lockstep=True, env=env, echo=False, overrides={"stage_driver": {"duration": seconds,
+                                                                                    "wait_for_subscribers": 2}})
     try:
         wait_until(lambda: len(positions) > 100, 60.0, "the first lockstep samples")
         t0, n0 = time.perf_counter(), len(positions)

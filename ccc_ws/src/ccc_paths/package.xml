@@ -3,7 +3,7 @@
 <package format="3">
   <name>ccc_paths</name>
   <version>0.1.0</version>
-  <description>Time-parameterised contour paths (lines, arcs, dwells), the paper's presets and the trajectory publisher node.</description>
+  <description>Time-parameterised contour paths (lines, arcs, dwells), the paper presets and the trajectory publisher node.</description>
   <maintainer email="ccc@example.org">ccc developers</maintainer>
   <license>Apache-2.0</license>
 

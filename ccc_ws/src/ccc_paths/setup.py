@@ -18,7 +18,7 @@ setup(
     zip_safe=True,
     maintainer='ccc developers',
     maintainer_email='ccc@example.org',
-    description='Time-parameterised contour paths (lines, arcs, dwells), the paper's presets and the trajectory publisher node.',
+    description='Time-parameterised contour paths (lines, arcs, dwells), the paper presets and the trajectory publisher node.',
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -54,111 +54,132 @@ class ContourError:
     signed: FloatArray
 
 
-def _path_components(error: FloatArray, tangent: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Split e into ``e_t = e . t`` and ``e_n = e . n = e_y t_x - e_x t_y`` (m), n the left normal."""
-    tangent_x = tangent[..., 0]
-    tangent_y = tangent[..., 1]
-    error_x = error[..., 0]
-    error_y = error[..., 1]
-    along = error_x * tangent_x + error_y * tangent_y
-    normal_component = error_y * tangent_x - error_x * tangent_y
-    return along, normal_component
+def _normal_component(error_x: FloatArray, error_y: FloatArray, tangent_x: FloatArray, tangent_y: FloatArray) -> FloatArray:
+    """``e_n = e . n = e_y t_x - e_x t_y`` (m), n the left normal."""
+    return error_y * tangent_x - error_x * tangent_y
 
 
-def _along_normal(signed: FloatArray, tangent: FloatArray) -> FloatArray:
-    """``eps_n * n`` with ``n = (-t_y, t_x)`` (m).
-
-    Written column by column: numpy broadcasting a ``(B, 1)`` operand against ``(..., 2)`` runs its
-    inner loop over the axis of length 2, about 10x slower than these two length-B products.
-    """
-    vector = np.empty(np.broadcast_shapes(signed.shape, tangent.shape[:-1]) + (2,))
-    np.multiply(signed, -tangent[..., 1], out=vector[..., 0])
-    np.multiply(signed, tangent[..., 0], out=vector[..., 1])
-    return vector
-
-
-def _signed_linear(along: FloatArray, normal_component: FloatArray, curvature: FloatArray) -> FloatArray:
+def _signed_linear(
+    error_x: FloatArray, error_y: FloatArray, tangent_x: FloatArray, tangent_y: FloatArray, curvature: FloatArray
+) -> FloatArray:
     """First-order estimate, eqs. (6), (13)-(14): ``eps_n = e_n`` (m); the curvature is not used."""
-    return normal_component
+    return _normal_component(error_x, error_y, tangent_x, tangent_y)
 
 
-def _signed_circle(along: FloatArray, normal_component: FloatArray, curvature: FloatArray) -> FloatArray:
+def _signed_circle(
+    error_x: FloatArray, error_y: FloatArray, tangent_x: FloatArray, tangent_y: FloatArray, curvature: FloatArray
+) -> FloatArray:
     """Exact distance to the osculating circle, eq. (1), in a cancellation-free form (m).
 
-    ``eps_n = (2 e_n + kappa (e_t^2 + e_n^2)) / (1 + sqrt((kappa e_t)^2 + (1 + kappa e_n)^2))``.
+    ``eps_n = q / (1 + sqrt(1 + kappa q))`` with ``q = 2 e_n + kappa |e|^2``; ``1 + kappa q`` is
+    ``(kappa e_t)^2 + (1 + kappa e_n)^2 = (|A - C| / R)^2``, clamped at 0 because rounding can take it
+    a few ulp below 0 when A sits exactly at the centre.
     """
-    kappa_along = curvature * along
-    one_plus_kappa_normal = 1.0 + curvature * normal_component
-    numerator = 2.0 * normal_component + curvature * (along * along + normal_component * normal_component)
-    denominator = 1.0 + np.sqrt(kappa_along * kappa_along + one_plus_kappa_normal * one_plus_kappa_normal)
-    return numerator / denominator
+    normal_component = _normal_component(error_x, error_y, tangent_x, tangent_y)
+    numerator = 2.0 * normal_component + curvature * (error_x * error_x + error_y * error_y)
+    centre_distance_squared = np.maximum(1.0 + curvature * numerator, 0.0)
+    return numerator / (1.0 + np.sqrt(centre_distance_squared))
 
 
-def _signed_curvature(along: FloatArray, normal_component: FloatArray, curvature: FloatArray) -> FloatArray:
+def _signed_curvature(
+    error_x: FloatArray, error_y: FloatArray, tangent_x: FloatArray, tangent_y: FloatArray, curvature: FloatArray
+) -> FloatArray:
     """Second-order estimate ``eps_n = e_n + kappa e_t^2 / 2`` (m)."""
-    return normal_component + 0.5 * curvature * along * along
+    along = error_x * tangent_x + error_y * tangent_y
+    return _normal_component(error_x, error_y, tangent_x, tangent_y) + (0.5 * curvature) * (along * along)
 
 
-_SIGNED_ESTIMATES: Final[dict[str, Callable[[FloatArray, FloatArray, FloatArray], FloatArray]]] = {
+_SIGNED_ESTIMATES: Final[dict[str, Callable[..., FloatArray]]] = {
     "linear": _signed_linear,
     "circle": _signed_circle,
     "curvature": _signed_curvature,
 }
 
 
-def _as_vectors(name: str, value: ArrayLike, check_finite: bool) -> FloatArray:
+def signed_contour_error(
+    method: str,
+    error_x: FloatArray,
+    error_y: FloatArray,
+    tangent_x: FloatArray,
+    tangent_y: FloatArray,
+    curvature: FloatArray,
+) -> FloatArray:
+    """Unchecked kernel of ``estimate_contour_error`` on components: ``eps_n`` (m) of ``method``.
+
+    ``error_* = (P - A)_*`` (m), ``tangent_*`` the unit tangent's components, ``curvature`` (1/m), all
+    broadcastable. No validation: for hot loops (the controller's step) whose inputs are already
+    checked; a bad ``method`` raises ``KeyError``.
+    """
+    return _SIGNED_ESTIMATES[method](error_x, error_y, tangent_x, tangent_y, curvature)
+
+
+def along_normal(signed: FloatArray, tangent: FloatArray) -> FloatArray:
+    """``eps_vec = eps_n n`` with ``n = (-t_y, t_x)``, shape ``(..., 2)`` (m).
+
+    Written column by column: numpy broadcasting a ``(B, 1)`` operand against ``(..., 2)`` runs its
+    inner loop over the axis of length 2, about 10x slower than these two length-B products.
+    """
+    vector = np.empty(np.broadcast_shapes(np.shape(signed), tangent.shape[:-1]) + (2,))
+    np.multiply(signed, tangent[..., 1], out=vector[..., 0])
+    np.negative(vector[..., 0], out=vector[..., 0])
+    np.multiply(signed, tangent[..., 0], out=vector[..., 1])
+    return vector
+
+
+def _as_vectors(name: str, value: ArrayLike) -> FloatArray:
     array = np.asarray(value, dtype=np.float64)
     if array.ndim == 0 or array.shape[-1] != 2:
         raise ValueError(f"{name} must have shape (..., 2) (x, y in the last axis); got shape {array.shape}")
-    if check_finite and not np.isfinite(array).all():
+    if not np.isfinite(array).all():
         raise ValueError(f"{name} contains NaN or inf; pass finite values in metres")
     return array
 
 
-def _check_unit(tangent: FloatArray) -> None:
-    norm_squared = tangent[..., 0] ** 2 + tangent[..., 1] ** 2
-    worst = float(np.max(np.abs(norm_squared - 1.0)))
-    if worst > 2.0 * _UNIT_TANGENT_TOLERANCE:
+def check_unit_tangent(tangent: FloatArray) -> None:
+    """Raise ``ValueError`` unless every tangent ``(..., 2)`` has ``| |t|^2 - 1 | <= 2e-6``.
+
+    Tangents come from normalised path derivatives (error ~1e-16); a larger mismatch means the
+    caller passed a velocity or an unnormalised direction, which would scale every estimate.
+    """
+    norm_squared = tangent[..., 0] * tangent[..., 0] + tangent[..., 1] * tangent[..., 1]
+    worst = max(float(np.max(norm_squared)) - 1.0, 1.0 - float(np.min(norm_squared)))
+    if not worst <= 2.0 * _UNIT_TANGENT_TOLERANCE:
         raise ValueError(
             f"tangent must be a unit vector (|t| = 1): max ||t|^2 - 1| = {worst:.3g}; "
             "normalise the path direction before estimating the contour error"
         )
 
 
-def estimate_contour_error(
-    method: str,
-    error: ArrayLike,
-    tangent: ArrayLike,
-    curvature: ArrayLike,
-    *,
-    validate: bool = True,
-) -> ContourError:
+def estimate_contour_error(method: str, error: ArrayLike, tangent: ArrayLike, curvature: ArrayLike) -> ContourError:
     """Contour error of ``method`` (one of ``ESTIMATORS``) for ``error = P - A`` (m) at a path point.
 
     ``tangent`` is the unit tangent at P, ``curvature`` the signed curvature at P (1/m; ignored by
-    ``"linear"``). Returns ``eps_n`` (m) and ``eps_vec = eps_n * n`` (m).
-
-    ``validate=False`` skips the finiteness and unit-tangent checks (about a third of the cost for large
-    batches); only for callers that have already checked their inputs, such as the controller's step.
+    ``"linear"``). Returns ``eps_n`` (m) and ``eps_vec = eps_n * n`` (m). Raises ``ValueError`` for an
+    unknown method, non-finite values, a non-unit tangent or shapes that do not broadcast.
     """
     if method not in _SIGNED_ESTIMATES:
         raise ValueError(f"unknown contour-error estimator {method!r}; choose one of {ESTIMATORS}")
-    error_array = _as_vectors("error", error, validate)
-    tangent_array = _as_vectors("tangent", tangent, validate)
+    error_array = _as_vectors("error", error)
+    tangent_array = _as_vectors("tangent", tangent)
     curvature_array = np.asarray(curvature, dtype=np.float64)
-    if validate:
-        if not np.isfinite(curvature_array).all():
-            raise ValueError("curvature contains NaN or inf; pass the signed curvature in 1/m (0 on a line)")
-        _check_unit(tangent_array)
-    along, normal_component = _path_components(error_array, tangent_array)
+    if not np.isfinite(curvature_array).all():
+        raise ValueError("curvature contains NaN or inf; pass the signed curvature in 1/m (0 on a line)")
+    check_unit_tangent(tangent_array)
     try:
-        signed = _SIGNED_ESTIMATES[method](along, normal_component, curvature_array)
+        signed = signed_contour_error(
+            method,
+            error_array[..., 0],
+            error_array[..., 1],
+            tangent_array[..., 0],
+            tangent_array[..., 1],
+            curvature_array,
+        )
     except ValueError as broadcast_error:
         raise ValueError(
-            f"curvature shape {curvature_array.shape} does not broadcast with the error/tangent shape "
-            f"{along.shape}; pass one curvature per point"
+            f"shapes do not broadcast: error {error_array.shape}, tangent {tangent_array.shape}, "
+            f"curvature {curvature_array.shape}; pass one tangent and curvature per point"
         ) from broadcast_error
-    return ContourError(vector=_along_normal(signed, tangent_array), signed=signed)
+    return ContourError(vector=along_normal(signed, tangent_array), signed=np.asarray(signed))
 
 
 def contour_error_linear(error: ArrayLike, tangent: ArrayLike) -> ContourError:
@@ -193,6 +214,8 @@ def contour_error_circle(error: ArrayLike, tangent: ArrayLike, curvature: ArrayL
 
         eps_n = (2 e_n + kappa (e_t^2 + e_n^2)) / (1 + sqrt((kappa e_t)^2 + (1 + kappa e_n)^2))    (m)
 
+    Because ``(kappa e_t)^2 + (1 + kappa e_n)^2 = 1 + kappa q`` with ``q = 2 e_n + kappa (e_t^2 + e_n^2)``
+    the numerator, the code evaluates ``eps_n = q / (1 + sqrt(1 + kappa q))`` (``e_t^2 + e_n^2 = |e|^2``).
     The denominator is >= 1, so there is no cancellation of ``|A - C|`` against ``R`` (which loses
     all digits when R >> |e|) and no division by kappa: at ``kappa = 0`` it is exactly ``e_n``, the linear
     estimate. ``eps_vec = eps_n n``. Exact on circles; on other smooth paths the error is

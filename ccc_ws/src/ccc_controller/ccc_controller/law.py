@@ -31,7 +31,7 @@ from typing import Final, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ccc_controller.contour import ESTIMATORS, ContourError, estimate_contour_error
+from ccc_controller.contour import ESTIMATORS, ContourError, along_normal, check_unit_tangent, signed_contour_error
 from ccc_controller.validation import (
     ANTI_WINDUP_MODES,
     validate_feedforward,
@@ -50,12 +50,11 @@ DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES: Final[float] = 5.0
 The discrete back-calculation removes the fraction ``dt / Tt`` of the saturation excess ``v - u`` per
 sample, so with a constant drive the excess decays as ``(1 - dt/Tt)^k``. ``dt/Tt = 1`` is deadbeat
 (the integrator is reset in one sample, which lets one noisy sample at the limit reset it), ``> 1``
-overshoots. ``Tt = 5 dt`` unwinds with a 5-sample time constant (5 ms at 1 kHz) - much faster than
-the PI integral time ``kp/ki`` (tens of ms for this stage, and ``Tt`` must stay below it, after
-Astrom & Hagglund) - while averaging the excess over several samples.
+overshoots. ``Tt = 5 dt`` unwinds with a 5-sample time constant (5 ms at 1 kHz) while averaging
+the excess over several samples, and stays below the integral time ``Ti = kp / ki`` (Astrom &
+Hagglund: ``Tt`` below ``Ti``, else the integrator unwinds slower than it winds) for every ``Ti`` longer
+than 5 samples; a shorter ``Ti`` would make the discrete PI ring by itself.
 """
-
-_UNIT_TANGENT_TOLERANCE: Final[float] = 1e-6
 
 
 def _read_only(value: ArrayLike) -> FloatArray:
@@ -104,6 +103,9 @@ class ControllerConfig:
     ``DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES * dt``). ``ff_velocity_gain`` V/(m/s) and
     ``ff_position_gain`` V/m: ``u_ff = ff_position_gain * P + ff_velocity_gain * dP/dt``.
     ``u_initial`` V: the output at start, with the stage at rest (see ``CrossCouplingController.reset``).
+
+    ``tracking_time_constant=None`` resolves to the default at construction and the field then holds
+    that number, so ``dataclasses.replace(config, dt=...)`` keeps it (and rejects it if below the new dt).
     """
 
     dt: float
@@ -165,7 +167,7 @@ def _check_initial_output(u_initial: FloatArray, shape: tuple[int, ...], u_min: 
 
 @dataclass(frozen=True, eq=False)
 class ControlOutput:
-    """Result of one step; shapes ``(2,)`` (unbatched) or ``(B, 2)``.
+    """Result of one step; shapes ``(2,)`` (unbatched) or ``(B, 2)``; the arrays are read-only.
 
     ``command`` V: saturated amplifier input to hold for the next period. ``unsaturated`` V: ``v_k``
     before the limits. ``error`` m: ``e = P - A``. ``contour``: the estimated contour error (m).
@@ -243,13 +245,22 @@ def _law_terms(
 
     Also returns the contour error and ``u_ff = kpos P + kvel dP/dt`` (None when both feed-forward gains are 0).
     """
-    contour = estimate_contour_error(estimator, sample.error, sample.tangent, sample.curvature, validate=False)
-    terms = coefficients.kp * sample.error
+    error = sample.error
+    tangent = sample.tangent
+    signed = signed_contour_error(
+        estimator, error[:, 0], error[:, 1], tangent[..., 0], tangent[..., 1], sample.curvature
+    )
+    contour = ContourError(vector=along_normal(signed, tangent), signed=signed)
+    terms = coefficients.kp * error
     if coefficients.kd is not None:
         terms += coefficients.kd * contour.vector
     feedforward = None
     if coefficients.ff_position_gain is not None and coefficients.ff_velocity_gain is not None:
-        feedforward = coefficients.ff_position_gain * sample.reference + coefficients.ff_velocity_gain * sample.reference_velocity
+        shape = coefficients.kp.shape
+        feedforward = (
+            coefficients.ff_position_gain * _full(sample.reference, shape)  # type: ignore[arg-type]
+            + coefficients.ff_velocity_gain * _full(sample.reference_velocity, shape)  # type: ignore[arg-type]
+        )
         terms += feedforward
     return terms, contour, feedforward
 
@@ -397,17 +408,18 @@ class CrossCouplingController:
         sample_tangent = self._vectors("tangent", tangent)
         sample_curvature = self._scalars("curvature", curvature)
         sample_measured = self._vectors("measured", measured)
-        worst_norm = float(np.max(np.abs(sample_tangent[..., 0] ** 2 + sample_tangent[..., 1] ** 2 - 1.0)))
-        if worst_norm > 2.0 * _UNIT_TANGENT_TOLERANCE:
-            raise ValueError(
-                f"tangent must be a unit vector (max ||t|^2 - 1| = {worst_norm:.3g}); sample rejected, state unchanged"
-            )
+        try:
+            check_unit_tangent(sample_tangent)
+        except ValueError as not_unit:
+            raise ValueError(f"{not_unit}; sample rejected, controller state unchanged") from None
+        error = _full(sample_reference, shape) - _full(sample_measured, shape)
+        error.setflags(write=False)
         sample = _Sample(
-            reference=_full(sample_reference, shape).copy(),
-            reference_velocity=_full(sample_velocity, shape).copy(),
-            tangent=_full(sample_tangent, shape).copy(),
+            reference=sample_reference.copy(),
+            reference_velocity=sample_velocity.copy(),
+            tangent=sample_tangent.copy(),
             curvature=sample_curvature.copy(),
-            error=_full(sample_reference, shape) - _full(sample_measured, shape),
+            error=error,
         )
         config = self._config
         coefficients = self._coefficients
@@ -420,26 +432,30 @@ class CrossCouplingController:
         integrator = integrator_before + increment
         unsaturated = terms + integrator
         command = np.minimum(np.maximum(unsaturated, coefficients.u_min), coefficients.u_max)
+        # > 0 above u_max, < 0 below u_min, exactly 0 inside the limits.
+        excess = unsaturated - command
 
         if config.anti_windup == "conditional":
-            winding = ((unsaturated > coefficients.u_max) & (increment > 0.0)) | (
-                (unsaturated < coefficients.u_min) & (increment < 0.0)
-            )
+            winding = (increment * excess) > 0.0
             if winding.any():
                 integrator = np.where(winding, integrator_before, integrator)
                 unsaturated = terms + integrator
                 command = np.minimum(np.maximum(unsaturated, coefficients.u_min), coefficients.u_max)
+                excess = unsaturated - command
         elif config.anti_windup == "back_calculation":
-            integrator += (config.dt / config.tracking_time_constant) * (command - unsaturated)  # type: ignore[operator]
+            integrator -= (config.dt / config.tracking_time_constant) * excess  # type: ignore[operator]
 
         self._integrator = integrator
         self._last = sample
         self._awaiting_first_sample = False
         self._samples += 1
+        saturated = excess != 0.0
+        for result in (command, unsaturated, contour.vector, contour.signed, saturated):
+            result.setflags(write=False)
         return ControlOutput(
             command=self._unbatch(command),
             unsaturated=self._unbatch(unsaturated),
-            error=self._unbatch(sample.error.copy()),
+            error=self._unbatch(error),
             contour=ContourError(vector=self._unbatch(contour.vector), signed=self._unbatch(contour.signed)),
-            saturated=self._unbatch(command != unsaturated),
+            saturated=self._unbatch(saturated),
         )

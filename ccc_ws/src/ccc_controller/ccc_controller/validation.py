@@ -70,7 +70,7 @@ def _per_axis_problem(name: str, unit: str, value: ArrayLike, *, allow_batch: bo
     if non_negative and (array < 0).any():
         return (
             f"{name} must be >= 0 ({unit}): the stage moves +x for +V, so a negative gain is a sign "
-            f"error that makes the loop unstable; got {array.tolist()}"
+            f"error; got {array.tolist()}"
         )
     return None
 

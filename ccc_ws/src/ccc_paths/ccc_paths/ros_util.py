@@ -21,8 +21,10 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 #: The reference trajectory: every chunk must arrive, including at a controller that joins late.
 REFERENCE = QoSProfile(depth=256, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                        history=HistoryPolicy.KEEP_LAST)
-#: Sample streams a recorder must not lose, and lockstep traffic where one loss stalls the run.
-STREAM = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+#: Sample streams a recorder must not lose, and lockstep traffic where one loss stalls the run. The
+#: depth (1 s at 1 kHz) lets a subscriber that falls behind for a moment (a recorder flushing a
+#: chunk, a busy core) catch up instead of losing samples.
+STREAM = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                     history=HistoryPolicy.KEEP_LAST)
 #: Real-time consumers that only want the newest sample.
 LATEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,

@@ -23,6 +23,7 @@ from typing import Any, Optional, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 BEFORE_START = "before_start"
 AFTER_END = "after_end"
@@ -30,7 +31,7 @@ POLYLINE_LABEL = "path"
 ALL_SCORED = "all"
 
 FloatArray = NDArray[np.float64]
-_PAIR_BUDGET = 4_000_000  # point-segment pairs per block in the brute-force projection (~100 MB of temporaries)
+NEAREST_VERTICES = 8  # candidates per point in project_onto_polyline (more than the branches meeting at a corner)
 
 
 class PathGeometry(Protocol):
@@ -55,32 +56,38 @@ class PathGeometry(Protocol):
 def project_onto_polyline(vertices: ArrayLike, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Nearest point on the polyline through ``vertices`` (M, 2) for each of ``points`` (N, 2), and its distance (m).
 
-    For the segment V_i -> V_{i+1}: foot F = V_i + clip(((A - V_i).(V_{i+1} - V_i)) / |V_{i+1} - V_i|^2, 0, 1) (V_{i+1} - V_i);
-    the nearest point is the F of the segment with the smallest |A - F|. A single vertex is a point.
+    For the segment V_i -> V_{i+1} the foot of A is
+        F = V_i + clip(((A - V_i).(V_{i+1} - V_i)) / |V_{i+1} - V_i|^2, 0, 1) (V_{i+1} - V_i)
+    and the result is the F with the smallest |A - F| over the segments that touch the NEAREST_VERTICES
+    vertices nearest to A (k-d tree). That is the polyline's nearest point whenever it lies on such a
+    segment, which holds for a path sampled finely compared with its radius of curvature (the control-rate
+    samples of a ccc path); repeated consecutive vertices (dwells) are merged first.
     """
     polyline = _points(vertices, "vertices")
     queries = _points(points, "points")
     if polyline.shape[0] == 0:
         raise ValueError("vertices must hold at least one point (M >= 1)")
-    starts = polyline[:-1] if polyline.shape[0] > 1 else polyline
-    deltas = np.diff(polyline, axis=0) if polyline.shape[0] > 1 else np.zeros_like(polyline)
-    lengths_squared = np.einsum("ij,ij->i", deltas, deltas)
-    safe_lengths = np.where(lengths_squared > 0.0, lengths_squared, 1.0)  # a repeated vertex is a point
-    nearest = np.empty_like(queries)
-    distance = np.empty(queries.shape[0])
-    block = max(1, _PAIR_BUDGET // starts.shape[0])
-    for first in range(0, queries.shape[0], block):
-        chunk = queries[first:first + block]
-        offsets = chunk[:, None, :] - starts[None, :, :]
-        along = np.clip(np.einsum("nmj,mj->nm", offsets, deltas) / safe_lengths, 0.0, 1.0)
-        feet = starts[None, :, :] + along[..., None] * deltas[None, :, :]
-        gaps = chunk[:, None, :] - feet
-        squared = np.einsum("nmj,nmj->nm", gaps, gaps)
-        best = np.argmin(squared, axis=1)
-        rows = np.arange(chunk.shape[0])
-        nearest[first:first + block] = feet[rows, best]
-        distance[first:first + block] = np.sqrt(squared[rows, best])
-    return nearest, distance
+    keep = np.concatenate(([True], np.any(np.diff(polyline, axis=0) != 0.0, axis=1)))
+    polyline = polyline[keep]
+    if polyline.shape[0] == 1 or queries.shape[0] == 0:
+        gaps = queries - polyline[0]
+        return np.broadcast_to(polyline[0], queries.shape).copy(), np.hypot(gaps[:, 0], gaps[:, 1])
+    neighbours = min(NEAREST_VERTICES, polyline.shape[0])
+    _, vertex = cKDTree(polyline).query(queries, k=neighbours)
+    vertex = vertex.reshape(queries.shape[0], neighbours)
+    last_segment = polyline.shape[0] - 2
+    # The segments before and after each candidate vertex.
+    segment = np.clip(np.concatenate([vertex - 1, vertex], axis=1), 0, last_segment)
+    starts = polyline[segment]
+    deltas = polyline[segment + 1] - starts
+    offsets = queries[:, None, :] - starts
+    along = np.clip(np.einsum("nkj,nkj->nk", offsets, deltas) / np.einsum("nkj,nkj->nk", deltas, deltas), 0.0, 1.0)
+    feet = starts + along[..., None] * deltas
+    gaps = queries[:, None, :] - feet
+    squared = np.einsum("nkj,nkj->nk", gaps, gaps)
+    best = np.argmin(squared, axis=1)
+    rows = np.arange(queries.shape[0])
+    return feet[rows, best], np.sqrt(squared[rows, best])
 
 
 @dataclass(frozen=True)

@@ -464,13 +464,14 @@ class BagWriter:
         self._pending_since: Optional[float] = None
         self._connections: dict[str, Connection] = {}
         self.counts: dict[str, int] = {}
+        if self.folder.exists():
+            raise ValueError(f"cannot create bag {self.folder}: it exists already; choose a new output folder")
         self._writer = _Rosbag2Writer(self.folder, version=9, storage_plugin=StoragePlugin.MCAP)
         try:
             self._writer.open()
-        except WriterError as error:
-            raise ValueError(f"cannot create bag {self.folder}: {error} Choose a new output folder.") from None
-        except OSError as error:
-            raise ValueError(f"cannot create bag {self.folder}: {error.strerror}; choose a writable output folder") from None
+        except (WriterError, OSError) as error:
+            reason = error.strerror if isinstance(error, OSError) and error.strerror else _one_line(error)
+            raise ValueError(f"cannot create bag {self.folder}: {reason}; choose a writable, new output folder") from None
 
     @property
     def _storage(self) -> _FlushingMcapWriter:

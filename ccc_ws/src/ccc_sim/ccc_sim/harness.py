@@ -58,7 +58,9 @@ class GraphClient:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = Node(name, context=self.context)
-        self._executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        from rclpy.experimental import EventsExecutor  # keeps up with 1 kHz streams; the default one does not
+
+        self._executor = EventsExecutor(context=self.context)
         self._executor.add_node(self.node)
         self._lock = threading.Lock()
         self._running = True

@@ -28,7 +28,6 @@ import numpy as np
 from ccc_paths.path import SCORED_LABELS
 from ccc_paths.path import Path as ExactPath
 from ccc_sim.analysis import (
-    ALL_SCORED,
     POLYLINE_LABEL,
     PathGeometry,
     PolylinePath,
@@ -299,11 +298,16 @@ def plot_run(run: Run, out: Path, slug: str, magnification: Optional[float]) -> 
     t = series.t[scored]
     reference = series.reference[scored]
     measured = series.measured[scored]
-    dense_t = np.linspace(t.min(), t.max(), max(2000, 4 * t.size)) + run.path.t0
+    dense_t = np.linspace(t.min(), t.max(), 4 * t.size) + run.path.t0
     vertices = np.asarray(run.path.sample(dense_t).position, dtype=float)
+    dense_label = np.asarray(run.path.label_at(dense_t)).astype(str)
     extent = float(np.max(np.ptp(vertices, axis=0)))
     factor = magnification or choose_magnification(run.overall.contour_max, extent)
-    trace = magnified_trace(vertices, measured, factor)
+    # Each sample is magnified from the segment it is scored against, as its contour error is.
+    trace = np.empty_like(measured)
+    for m in run.metrics[:-1]:
+        rows = series.label[scored] == m.label
+        trace[rows] = magnified_trace(vertices[dense_label == m.label], measured[rows], factor)
     names = [f"{slug}_xy.png", f"{slug}_contour_error.png", f"{slug}_axial_error.png"]
 
     figure, axes = plt.subplots(figsize=(6.4, 6.0))

@@ -81,7 +81,9 @@ def run_all(out: FilePath, rate: float, seed: int, presets: Sequence[str], contr
                 overrides = {
                     "trajectory_publisher": {"preset": preset, "sample_rate": rate},
                     "ccc_controller": {"cross_coupling": controller == "pi+ccc", "control_rate": rate},
-                    "stage_driver": {"control_rate": rate, "seed": seed, "duration": duration},
+                    # the controller, the recorder and our progress display must all see sample 0
+                    "stage_driver": {"control_rate": rate, "seed": seed, "duration": duration,
+                                     "wait_for_subscribers": 3},
                 }
                 progress.reset()
                 started = time.monotonic()

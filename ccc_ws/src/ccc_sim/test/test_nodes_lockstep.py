@@ -40,7 +40,7 @@ def lockstep_suite(env, processes, preset: str, cross_coupling: bool, duration: 
     processes += start_suite(lockstep=True, env=env, echo=False, overrides={
         "trajectory_publisher": {"preset": preset},
         "ccc_controller": {"cross_coupling": cross_coupling},
-        "stage_driver": {"duration": duration, "seed": 0},
+        "stage_driver": {"duration": duration, "seed": 0, "wait_for_subscribers": 2},  # the controller and us
     })
 
 

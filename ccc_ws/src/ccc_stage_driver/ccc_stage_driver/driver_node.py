@@ -84,6 +84,13 @@ class StageDriver(Node):
         self.retransmit_period = d(self, "retransmit_period", 0.2,
                                    "lockstep: re-send the pending sample after this much wall time (s)",
                                    low=0.01, high=10.0, read_only=True)
+        self.wait_for_subscribers = d(self, "wait_for_subscribers", 1,
+                                      "lockstep: take the first sample only once this many subscriptions "
+                                      "(controller, recorder, ...) are matched on /stage/position",
+                                      low=0, high=100, read_only=True)
+        self.start_delay = d(self, "start_delay", 0.5,
+                             "lockstep: wall time between the subscribers being matched and the first sample (s), "
+                             "so that they also match the controller's topics", low=0.0, high=60.0, read_only=True)
         d(self, "u_min_x", 0.0, "lowest amplifier input, x (V)", low=-2.0, high=10.0)
         d(self, "u_min_y", 0.0, "lowest amplifier input, y (V)", low=-2.0, high=10.0)
         d(self, "u_max_x", 10.0, "highest amplifier input, x (V)", low=-2.0, high=10.0)
@@ -121,8 +128,8 @@ class StageDriver(Node):
         self.create_subscription(Vector3Stamped, "/stage/command", self._on_command, ros_util.STREAM)
         if self.mode == "lockstep":
             self._clock_pub = self.create_publisher(ClockMsg, "/clock", ros_util.STREAM)
-            self.create_timer(self.retransmit_period, self._retransmit, clock=self._wall)
-            self._sample_and_publish()
+            self._matched_at: Optional[float] = None
+            self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
         else:
             self.create_timer(1.0 / self.control_rate, self._tick)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
@@ -185,7 +192,15 @@ class StageDriver(Node):
             self.k += 1
             self._sample_and_publish()
 
-    def _retransmit(self) -> None:
+    def _lockstep_watch(self) -> None:
+        """Start once the subscribers are there; afterwards re-send a sample whose answer is overdue."""
+        if not self.counts["samples"]:
+            if self._position_pub.get_subscription_count() < self.wait_for_subscribers:
+                return
+            self._matched_at = self._matched_at or time.monotonic()
+            if time.monotonic() - self._matched_at >= self.start_delay:
+                self._sample_and_publish()
+            return
         waiting = self.answered_k < self.k and not self.finished
         if waiting and time.monotonic() - self._last_publish_wall >= self.retransmit_period:
             self._clock_pub.publish(ClockMsg(clock=self._pending_msg.header.stamp))
