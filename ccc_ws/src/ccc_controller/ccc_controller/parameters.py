@@ -22,10 +22,10 @@ FLOAT_PARAMETERS = (
     ("u_min_y", 0.0, "lowest amplifier input command, y (V)", -2.0, 10.0),
     ("u_max_x", 10.0, "highest amplifier input command, x (V)", -2.0, 10.0),
     ("u_max_y", 10.0, "highest amplifier input command, y (V)", -2.0, 10.0),
-    ("ff_velocity_gain_x", 0.0, "velocity feed-forward, x (V/(m/s))", -GAIN_LIMIT, GAIN_LIMIT),
-    ("ff_velocity_gain_y", 0.0, "velocity feed-forward, y (V/(m/s))", -GAIN_LIMIT, GAIN_LIMIT),
-    ("ff_position_gain_x", 0.0, "static feed-forward of the reference position, x (V/m)", -GAIN_LIMIT, GAIN_LIMIT),
-    ("ff_position_gain_y", 0.0, "static feed-forward of the reference position, y (V/m)", -GAIN_LIMIT, GAIN_LIMIT),
+    ("ff_velocity_gain_x", 0.0, "velocity feed-forward, x (V/(m/s))", 0.0, GAIN_LIMIT),
+    ("ff_velocity_gain_y", 0.0, "velocity feed-forward, y (V/(m/s))", 0.0, GAIN_LIMIT),
+    ("ff_position_gain_x", 0.0, "static feed-forward of the reference position, x (V/m)", 0.0, GAIN_LIMIT),
+    ("ff_position_gain_y", 0.0, "static feed-forward of the reference position, y (V/m)", 0.0, GAIN_LIMIT),
 )
 ANTI_WINDUP = ("none", "conditional", "back_calculation")
 PARAMETER_NAMES = [name for name, *_ in FLOAT_PARAMETERS] + ["cross_coupling", "estimator", "anti_windup"]

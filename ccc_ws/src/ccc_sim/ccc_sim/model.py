@@ -274,7 +274,7 @@ def input_for_position(params: StageParams, position: npt.ArrayLike) -> FloatArr
     return target @ np.linalg.inv(coupling_matrix(params)) / nominal_gain_m_per_volt(params)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: identity, not element-wise, equality
 class HysteresisOperators:
     """Prandtl-Ishlinskii operator set calibrated to the configured major loop.
 
@@ -320,7 +320,7 @@ def creep_time_constants_s(params: StageParams) -> FloatArray:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: identity, not element-wise, equality
 class StageState:
     """Complete plant state of a batch of B stages (arrays are owned, never shared between states).
 
@@ -404,7 +404,7 @@ def _expm(matrix: FloatArray) -> FloatArray:
     return result
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: identity, not element-wise, equality
 class FlexureDiscretisation:
     """Exact sub-step solution of the flexure for the three input shapes the amplifier produces.
 
@@ -451,7 +451,7 @@ def flexure_discretisation(params: StageParams, substep_s: float) -> FlexureDisc
     return FlexureDiscretisation(phi=phi, g_hold=g_hold, g_exp=g_hold - g_decay, g_ramp=g_ramp)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: identity, not element-wise, equality
 class _Discretisation:
     """Per-(params, dt) constants of the update, all derived once."""
 

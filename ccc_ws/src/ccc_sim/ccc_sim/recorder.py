@@ -199,8 +199,7 @@ def main(args: Optional[list[str]] = None) -> int:
     node: Optional[BagRecorder] = None
     try:
         node = BagRecorder()
-        from rclpy.experimental import EventsExecutor
-        rclpy.spin(node, executor=EventsExecutor())
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:

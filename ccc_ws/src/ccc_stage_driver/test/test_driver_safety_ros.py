@@ -62,7 +62,7 @@ def driver():
     client = GraphClient(env)
     responder = Responder(client)
     processes = start_suite(env=env, echo=False, specs=DRIVER,
-                            overrides={"stage_driver": {"command_timeout": 0.2, "ramp_rate": 20.0}})
+                            overrides={"stage_driver": {"command_timeout": 1.5, "ramp_rate": 20.0}})
     yield responder
     stop_all(processes)
     client.close()
@@ -80,14 +80,17 @@ def test_commands_are_clamped_refused_and_stale_commands_ramp_to_safe(driver):
     driver.command = (10.3, 2.0)  # beyond the 10 V limit, within the 0.5 V margin: clamped
     driver.wait_for(lambda d: out(d) == (10.0, 2.0), 5.0, "a clamped 10 V output")
 
-    refused_before = int(driver.latest()["refused_commands"])
-    driver.command = (float("nan"), 2.0)
-    d = driver.wait_for(lambda d: int(d["refused_commands"]) > refused_before + 100, 5.0, "NaN commands refused")
-    assert out(d) == (10.0, 2.0), "a refused command must not change the output"
-    driver.command = (50.0, 2.0)  # far out of range: refused, not clamped
-    refused = int(d["refused_commands"])
-    d = driver.wait_for(lambda d: int(d["refused_commands"]) > refused + 100, 5.0, "out-of-range commands refused")
-    assert out(d) == (10.0, 2.0)
+    for bad in ((float("nan"), 2.0), (50.0, 2.0)):  # not finite; far out of range (refused, not clamped)
+        driver.command = (10.0, 2.0)
+        refused = int(driver.wait_for(lambda d: out(d) == (10.0, 2.0), 5.0, "a valid command")["refused_commands"])
+        driver.command = bad
+        d = driver.wait_for(lambda d: int(d["refused_commands"]) > refused + 100, 5.0, f"{bad} refused")
+        assert out(d) == (10.0, 2.0), "a refused command must not change the output"
+        assert d["level"] == DiagnosticStatus.OK
+
+    # nothing but refused commands for longer than the timeout counts as no command at all
+    d = driver.wait_for(lambda d: d["level"] == DiagnosticStatus.ERROR, 5.0, "ERROR under refused commands")
+    assert d["state"] == "stale"
 
     driver.command = (4.0, 2.0)
     driver.wait_for(lambda d: out(d) == (4.0, 2.0), 5.0, "normal commands again")
@@ -95,9 +98,9 @@ def test_commands_are_clamped_refused_and_stale_commands_ramp_to_safe(driver):
     d = driver.wait_for(lambda d: d["level"] == DiagnosticStatus.ERROR, 5.0, "ERROR when commands stop")
     assert d["state"] == "stale"
     d = driver.wait_for(lambda d: out(d) == (0.0, 0.0), 5.0, "the output ramped to the safe value")
-    assert int(d["stale_events"]) == 1
+    assert int(d["stale_events"]) == 2
 
     driver.command = (1.0, 0.5)
     driver.answering = True  # it comes back: slews back, then follows
     d = driver.wait_for(lambda d: d["level"] == DiagnosticStatus.OK and out(d) == (1.0, 0.5), 10.0, "recovery")
-    assert d["state"] == "ok" and int(d["stale_events"]) == 1
+    assert d["state"] == "ok" and int(d["stale_events"]) == 2
