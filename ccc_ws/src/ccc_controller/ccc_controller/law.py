@@ -1,24 +1,26 @@
 """Discrete PI + cross-coupling control law, eq. (15) of Jywe et al. (2006), vectorised over gain sets.
 
 Per axis ``i`` (x, y), with the axial error ``e = P - A`` (m) and the contour-error vector ``eps_vec``
-(m, ``ccc_controller.contour``), eq. (15) reads
+(m, ``ccc_controller.contour``), eq. (15) with the cross-coupling compensator made a PI on the contour
+error (the abstract: the cross-coupling controller "uses the PI controller to compensate the contour
+error"; docs/controller.md, "Cross-coupling PI") reads
 
-    V_i = (Kp_i + Ki_i / s) e_i + Kd_i eps_i          (V of amplifier input)
+    V_i = (Kp_i + Ki_i / s) e_i + (Kd_i + Kci_i / s) eps_i          (V of amplifier input)
 
-where ``Kd`` is the paper's *cross-coupling* gain (not a derivative gain). One sample ``k`` of period
-``dt`` (docs/architecture.md: measure, compute, hold) is
+where ``Kd`` is the paper's *cross-coupling* gain (not a derivative gain); ``Kci = 0`` is eq. (15) as
+printed. One sample ``k`` of period ``dt`` (docs/architecture.md: measure, compute, hold) is
 
     u_ff,k  = kpos * P_k + kvel * dP/dt_k                                   (static inverse plant, V)
-    I_k     = I_{k-1} + ki * dt * e_k                                        (backward Euler of ki e)
+    I_k     = I_{k-1} + dt * (ki * e_k + kci * eps_k)                        (backward Euler, one integrator)
     v_k     = u_ff,k + kp * e_k + I_k + kd * eps_k                           (unsaturated, V)
     u_k     = min(max(v_k, u_min), u_max)                                    (amplifier input range)
     I_k    += dt / Tt * (u_k - v_k)             only for back-calculation anti-windup
 
-The integrator holds the integral of ``ki e`` (V), not of ``e``, so a change of ``ki`` acts on future
-errors only (bumpless by construction); the other gains are made bumpless by ``set_gains`` /
-``set_config`` (see there). Gains are per axis ``(2,)`` or batched ``(B, 2)`` (B gain sets evaluated in
-one step, no Python loop over the batch). Units: ``kp``, ``kd``, ``kpos`` in V/m, ``ki`` in V/(m s),
-``kvel`` in V/(m/s).
+The ``kd`` and ``kci`` terms exist only with ``cross_coupling``. The integrator holds the integral of
+``ki e + kci eps`` (V), not of ``e``, so a change of ``ki`` or ``kci`` acts on future errors only
+(bumpless by construction); the other gains are made bumpless by ``set_gains`` / ``set_config`` (see
+there). Gains are per axis ``(2,)`` or batched ``(B, 2)`` (B gain sets evaluated in one step, no Python
+loop over the batch). Units: ``kp``, ``kd``, ``kpos`` in V/m, ``ki``, ``kci`` in V/(m s), ``kvel`` in V/(m/s).
 """
 
 from __future__ import annotations
@@ -68,24 +70,26 @@ class Gains:
     """Gains of eq. (15) per axis, shape ``(2,)`` or batched ``(B, 2)``; stored as read-only float arrays.
 
     ``kp`` V/m (proportional on ``e``), ``ki`` V/(m s) (integral of ``e``), ``kd`` V/m: the paper's
-    cross-coupling gain on ``eps_vec``. Finite and >= 0 (``ValueError`` otherwise).
+    cross-coupling gain on ``eps_vec``; ``kci`` V/(m s): the cross-coupling integral gain (integral of
+    ``eps_vec``), default 0 = eq. (15) as printed. Finite and >= 0 (``ValueError`` otherwise).
     """
 
     kp: ArrayLike
     ki: ArrayLike
     kd: ArrayLike
+    kci: ArrayLike = (0.0, 0.0)
 
     def __post_init__(self) -> None:
-        problem = validate_gains(self.kp, self.ki, self.kd)
+        problem = validate_gains(self.kp, self.ki, self.kd, self.kci)
         if problem is not None:
             raise ValueError(problem)
-        for name in ("kp", "ki", "kd"):
+        for name in ("kp", "ki", "kd", "kci"):
             object.__setattr__(self, name, _read_only(getattr(self, name)))
 
     @property
     def batch(self) -> int | None:
         """Number of gain sets when any gain is batched ``(B, 2)``, else None."""
-        for gain in (self.kp, self.ki, self.kd):
+        for gain in (self.kp, self.ki, self.kd, self.kci):
             if np.ndim(gain) == 2:
                 return int(np.shape(gain)[0])
         return None
@@ -95,8 +99,8 @@ class Gains:
 class ControllerConfig:
     """Everything of the law except the gains; per-axis fields are stored as read-only ``(2,)`` arrays.
 
-    ``dt`` s (> 0): sample period, fixed for a run. ``cross_coupling``: False drops the ``kd`` term (PI
-    alone). ``estimator``: one of ``contour.ESTIMATORS``. ``u_min``, ``u_max`` V: command limits inside
+    ``dt`` s (> 0): sample period, fixed for a run. ``cross_coupling``: False drops the ``kd`` and ``kci``
+    terms (PI alone). ``estimator``: one of ``contour.ESTIMATORS``. ``u_min``, ``u_max`` V: command limits inside
     the amplifier input range (``validation.AMPLIFIER_INPUT_*``). ``anti_windup``: ``"none"``,
     ``"conditional"`` (no integration while saturated and the integral would push further out) or
     ``"back_calculation"`` (Astrom & Hagglund, time constant ``tracking_time_constant`` s, default
@@ -212,6 +216,7 @@ class _Coefficients:
     kp: FloatArray
     kd: FloatArray | None
     ki_dt: FloatArray
+    kci_dt: FloatArray | None
     u_min: FloatArray
     u_max: FloatArray
     ff_position_gain: FloatArray | None
@@ -227,10 +232,13 @@ def _full(value: FloatArray, shape: tuple[int, int]) -> FloatArray:
 
 def _coefficients(config: ControllerConfig, gains: Gains, shape: tuple[int, int]) -> _Coefficients:
     ki_dt = np.asarray(gains.ki) * config.dt
+    # None (not zeros) when the kci term is absent, so kci = 0 runs exactly the old law at the old cost.
+    integrates_contour = config.cross_coupling and bool(np.any(gains.kci))
     return _Coefficients(
         kp=_full(np.asarray(gains.kp), shape),
         kd=_full(np.asarray(gains.kd), shape) if config.cross_coupling else None,
         ki_dt=_full(ki_dt, shape),
+        kci_dt=_full(np.asarray(gains.kci) * config.dt, shape) if integrates_contour else None,
         u_min=_full(np.asarray(config.u_min), shape),
         u_max=_full(np.asarray(config.u_max), shape),
         ff_position_gain=_full(np.asarray(config.ff_position_gain), shape) if config.has_feedforward else None,
@@ -347,8 +355,8 @@ class CrossCouplingController:
         With ``T = kp e + kd eps (+ u_ff)`` at the last sample, the integrator absorbs
         ``I <- I + T_old - T_new``, so the next unsaturated output equals the one the old gains would have
         given for the same next error, except for ``(kp_new - kp_old) (e_{k+1} - e_k)`` and the same
-        for ``kd``: the new gains act on the change of error only. ``ki`` needs no correction (the
-        integrator holds ``sum ki dt e``, so only future errors see the new ``ki``).
+        for ``kd``: the new gains act on the change of error only. ``ki`` and ``kci`` need no correction
+        (the integrator holds ``sum dt (ki e + kci eps)``, so only future errors see the new values).
         """
         self._check_gains_batch(gains)
         coefficients = _coefficients(self._config, gains, self._shape)
@@ -429,6 +437,8 @@ class CrossCouplingController:
         if self._awaiting_first_sample and feedforward is not None:
             integrator_before = integrator_before - feedforward
         increment = coefficients.ki_dt * sample.error
+        if coefficients.kci_dt is not None:
+            increment += coefficients.kci_dt * contour.vector
         integrator = integrator_before + increment
         unsaturated = terms + integrator
         command = np.minimum(np.maximum(unsaturated, coefficients.u_min), coefficients.u_max)

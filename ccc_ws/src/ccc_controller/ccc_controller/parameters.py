@@ -17,6 +17,8 @@ FLOAT_PARAMETERS = (
     ("kd_x", 0.0, "cross-coupling gain on the contour-error component eps_x (V/m; the paper's Kd, not a derivative gain)",
      0.0, GAIN_LIMIT),
     ("kd_y", 0.0, "cross-coupling gain on eps_y (V/m)", 0.0, GAIN_LIMIT),
+    ("kci_x", 0.0, "cross-coupling integral gain on eps_x (V/(m s)); 0 = the paper's eq. (15)", 0.0, GAIN_LIMIT),
+    ("kci_y", 0.0, "cross-coupling integral gain on eps_y (V/(m s)); 0 = the paper's eq. (15)", 0.0, GAIN_LIMIT),
     ("tracking_time_constant", 0.005, "back-calculation anti-windup time constant Tt (s)", 1e-6, 100.0),
     ("u_min_x", 0.0, "lowest amplifier input command, x (V)", -2.0, 10.0),
     ("u_min_y", 0.0, "lowest amplifier input command, y (V)", -2.0, 10.0),

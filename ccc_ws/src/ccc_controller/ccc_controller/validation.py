@@ -5,7 +5,7 @@ reason saying what is wrong and what to do; the ROS node hands that reason back 
 ``ros2 param set`` and keeps the old values. ``ccc_controller.law`` raises ``ValueError`` with the
 same reasons when its dataclasses are built from bad values.
 
-Units (SI, docs/architecture.md): ``kp``, ``kd`` and ``ff_position_gain`` in V/m, ``ki`` in V/(m s),
+Units (SI, docs/architecture.md): ``kp``, ``kd`` and ``ff_position_gain`` in V/m, ``ki`` and ``kci`` in V/(m s),
 ``ff_velocity_gain`` in V/(m/s), limits in V of amplifier *input*, time constants in s.
 """
 
@@ -35,7 +35,7 @@ this range; the default operating limits are the unipolar 0..10 V."""
 
 ANTI_WINDUP_MODES: Final[tuple[str, ...]] = ("none", "conditional", "back_calculation")
 
-GAIN_PARAMETERS: Final[tuple[str, ...]] = ("kp_x", "kp_y", "ki_x", "ki_y", "kd_x", "kd_y")
+GAIN_PARAMETERS: Final[tuple[str, ...]] = ("kp_x", "kp_y", "ki_x", "ki_y", "kd_x", "kd_y", "kci_x", "kci_y")
 LIMIT_PARAMETERS: Final[tuple[str, ...]] = ("u_min_x", "u_min_y", "u_max_x", "u_max_y")
 FEEDFORWARD_PARAMETERS: Final[tuple[str, ...]] = (
     "ff_velocity_gain_x",
@@ -75,18 +75,23 @@ def _per_axis_problem(name: str, unit: str, value: ArrayLike, *, allow_batch: bo
     return None
 
 
-def validate_gains(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike) -> str | None:
+def validate_gains(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, kci: ArrayLike = (0.0, 0.0)) -> str | None:
     """Check the PI + cross-coupling gains of eq. (15): finite, >= 0, shape (2,) or (B, 2), batch sizes equal.
 
-    ``kp`` in V/m, ``ki`` in V/(m s), ``kd`` (the cross-coupling gain) in V/m.
+    ``kp`` in V/m, ``ki`` in V/(m s), ``kd`` (the cross-coupling gain) in V/m, ``kci`` (the
+    cross-coupling integral gain, 0 = eq. (15) as printed) in V/(m s).
     """
-    for name, unit, value in (("kp", "V/m", kp), ("ki", "V/(m s)", ki), ("kd", "V/m", kd)):
+    gains = (("kp", "V/m", kp), ("ki", "V/(m s)", ki), ("kd", "V/m", kd), ("kci", "V/(m s)", kci))
+    for name, unit, value in gains:
         problem = _per_axis_problem(name, unit, value, allow_batch=True, non_negative=True)
         if problem is not None:
             return problem
-    batch_sizes = {np.shape(value)[0] for value in (kp, ki, kd) if np.ndim(value) == 2}
+    batch_sizes = {np.shape(value)[0] for _, _, value in gains if np.ndim(value) == 2}
     if len(batch_sizes) > 1:
-        return f"kp, ki and kd are batched with different batch sizes {sorted(batch_sizes)}; give (B, 2) with one B"
+        return (
+            f"kp, ki, kd and kci are batched with different batch sizes {sorted(batch_sizes)}; "
+            "give (B, 2) with one B"
+        )
     return None
 
 
@@ -178,7 +183,9 @@ def validate_controller_parameters(params: Mapping[str, object], dt: float | Non
     problem = _type_problem(params)
     if problem is not None:
         return problem
-    problem = validate_gains(_axis_pair(params, "kp"), _axis_pair(params, "ki"), _axis_pair(params, "kd"))
+    problem = validate_gains(
+        _axis_pair(params, "kp"), _axis_pair(params, "ki"), _axis_pair(params, "kd"), _axis_pair(params, "kci")
+    )
     if problem is not None:
         return problem
     problem = validate_limits(_axis_pair(params, "u_min"), _axis_pair(params, "u_max"))
@@ -216,7 +223,12 @@ def config_and_gains_from_parameters(params: Mapping[str, object], dt: float) ->
         ff_position_gain=_axis_pair(params, "ff_position_gain"),
         u_initial=tuple(np.clip(0.0, u_min, u_max).tolist()),
     )
-    gains = Gains(kp=_axis_pair(params, "kp"), ki=_axis_pair(params, "ki"), kd=_axis_pair(params, "kd"))
+    gains = Gains(
+        kp=_axis_pair(params, "kp"),
+        ki=_axis_pair(params, "ki"),
+        kd=_axis_pair(params, "kd"),
+        kci=_axis_pair(params, "kci"),
+    )
     return config, gains
 
 
@@ -226,12 +238,13 @@ def parameters_from_config_and_gains(config: ControllerConfig, gains: Gains) -> 
     Inverse of ``config_and_gains_from_parameters`` (for declaring defaults and publishing the
     configuration as JSON).
     """
-    if np.ndim(gains.kp) != 1 or np.ndim(gains.ki) != 1 or np.ndim(gains.kd) != 1:
+    if gains.batch is not None:
         raise ValueError("flat node parameters hold one gain set; pass unbatched (2,) gains")
     per_axis = {
         "kp": gains.kp,
         "ki": gains.ki,
         "kd": gains.kd,
+        "kci": gains.kci,
         "u_min": config.u_min,
         "u_max": config.u_max,
         "ff_velocity_gain": config.ff_velocity_gain,

@@ -14,6 +14,8 @@ ccc_controller:
     ki_y: 2.0e+6
     kd_x: 0.0
     kd_y: 0.0
+    kci_x: 0.0
+    kci_y: 0.0
     u_min_x: 0.0
     u_min_y: 0.0
     u_max_x: 10.0

@@ -163,8 +163,21 @@ class BagRecorder(Node):
 
     def _receiver(self, topic: str) -> Any:
         def receive(data: bytes) -> None:
-            if self._bag is not None:
-                self._bag.write(topic, self.get_clock().now().nanoseconds, data)
+            bag = self._bag
+            if bag is None:
+                return
+            log_time_ns = self.get_clock().now().nanoseconds
+            bag.write(topic, log_time_ns, data)
+            # Take what else is queued on this topic here: a round trip through the executor per
+            # message costs several times the write, and a recorder that falls behind by more than
+            # a publisher's history depth loses messages.
+            subscription = self._recorded[topic]
+            for _ in range(SUBSCRIPTION_DEPTH):
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, True)
+                if taken is None:
+                    break
+                bag.write(topic, log_time_ns, taken[0])
         return receive
 
     def _flush_if_due(self) -> None:
