@@ -87,17 +87,27 @@ def stop_all(processes: Sequence[NodeProcess]) -> None:
         process.stop()
 
 
-def parse_set(values: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """``node:name:=value`` -> {node: {name: value}} (value typed as YAML would type it)."""
-    import yaml
+def typed_value(text: str) -> Any:
+    """A command-line value typed as ``ros2 param set`` types it: bool, integer, double, else string."""
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
+
+def parse_set(values: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """``node:name:=value`` -> {node: {name: value}}."""
     result: dict[str, dict[str, Any]] = {}
     for item in values:
         node, sep, rest = item.partition(":")
         name, sep2, value = rest.partition(":=")
         if not (sep and sep2 and node and name):
             raise ValueError(f"--set {item!r}: expected NODE:PARAMETER:=VALUE, e.g. ccc_controller:kp_x:=1.0e5")
-        result.setdefault(node, {})[name] = yaml.safe_load(value)
+        result.setdefault(node, {})[name] = typed_value(value)
     return result
 
 
