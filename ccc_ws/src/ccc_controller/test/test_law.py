@@ -40,10 +40,17 @@ class FirstOrderStage:
         self.position = self.pole * self.position + (1 - self.pole) * (STAGE_GAIN * command + self.offset)
 
 
-def _gains(loop_gain: float = 0.5, integral_time: float = 10e-3, coupling_gain: float = 0.0) -> Gains:
-    """Gains from dimensionless loop gains: kp g = loop_gain, Ti = kp / ki, kd g = coupling_gain."""
+def _gains(
+    loop_gain: float = 0.5, integral_time: float = 10e-3, coupling_gain: float = 0.0, coupling_integral_gain: float = 0.0
+) -> Gains:
+    """Gains from dimensionless loop gains: kp g = loop_gain, Ti = kp / ki, kd g = coupling_gain, kci g = coupling_integral_gain (1/s)."""
     kp = loop_gain / STAGE_GAIN
-    return Gains(kp=(kp, kp), ki=(kp / integral_time, kp / integral_time), kd=(coupling_gain / STAGE_GAIN,) * 2)
+    return Gains(
+        kp=(kp, kp),
+        ki=(kp / integral_time, kp / integral_time),
+        kd=(coupling_gain / STAGE_GAIN,) * 2,
+        kci=(coupling_integral_gain / STAGE_GAIN,) * 2,
+    )
 
 
 def _circle_sample(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -164,15 +171,19 @@ def test_anti_windup_recovers_from_a_long_saturation_five_times_faster_than_none
         assert integrator < 11.0, anti_windup
 
 
-def test_back_calculation_holds_the_excess_at_tt_ki_e_while_saturated() -> None:
-    # constant error while saturated: I_k += ki dt e + dt/Tt (u_max - v_k) settles where v - u_max = Tt ki e
+def test_back_calculation_holds_the_excess_at_tt_times_the_integral_increment_rate_while_saturated() -> None:
+    # constant errors while saturated: I_k += dt (ki e + kci eps) + dt/Tt (u_max - v_k) settles where
+    # v - u_max = Tt (ki e + kci eps); moving along +x, eps = (0, e_y): x sees ki alone, y ki + kci
     config = ControllerConfig(dt=DT, anti_windup="back_calculation", tracking_time_constant=4 * DT, u_initial=(9.9, 9.9))
-    gains = _gains(loop_gain=0.5, integral_time=10e-3)
+    gains = _gains(loop_gain=0.5, integral_time=10e-3, coupling_integral_gain=25.0)
     controller = CrossCouplingController(config, gains)
     error = 1e-6
     for _ in range(200):
         output = controller.step([50e-6, 50e-6], [0.0, 0.0], [1.0, 0.0], 0.0, [50e-6 - error, 50e-6 - error])
-    np.testing.assert_allclose(output.unsaturated - 10.0, 4 * DT * gains.ki * error, rtol=1e-9)
+    np.testing.assert_allclose(output.contour.vector, [0.0, error], rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(
+        output.unsaturated - 10.0, 4 * DT * (gains.ki * error + gains.kci * [0.0, error]), rtol=1e-9
+    )
     assert DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES * DT == ControllerConfig(dt=DT).tracking_time_constant
 
 
@@ -192,6 +203,22 @@ def test_conditional_integration_stops_only_while_pushing_further_into_saturatio
     mixed = controller.step(reference, [0.0, 0.0], np.array([1.0, 1.0]) / np.sqrt(2), 0.0, reference - error)
     assert mixed.unsaturated[0] > 10.0 and mixed.unsaturated[1] < 0.0
     np.testing.assert_allclose(controller.state.integrator, [9.9 + gains.ki[0] * DT * error[0], 9.9], rtol=1e-12)
+
+
+def test_conditional_integration_treats_the_kci_increment_like_the_ki_increment() -> None:
+    # ki = 0, so the whole increment is kci dt eps; 45 deg tangent, e = (20, 10) um: eps = (+5, -5) um,
+    # kp e puts both axes above u_max; x's increment pushes further out (held), y's pulls back (integrated)
+    config = ControllerConfig(dt=DT, anti_windup="conditional", u_initial=(9.9, 9.9))
+    kp = 0.5 / STAGE_GAIN
+    gains = Gains(kp=(kp, kp), ki=(0.0, 0.0), kd=(0.0, 0.0), kci=(25.0 / STAGE_GAIN,) * 2)
+    controller = CrossCouplingController(config, gains)
+    reference = np.array([50e-6, 50e-6])
+    error = np.array([20e-6, 10e-6])
+    output = controller.step(reference, [0.0, 0.0], np.array([1.0, 1.0]) / np.sqrt(2), 0.0, reference - error)
+    np.testing.assert_allclose(output.contour.vector, [5e-6, -5e-6], rtol=1e-12)
+    assert (output.unsaturated > 10.0).all()
+    # kci g = 25/s on 5 um: the y integrator moves by -125 uV
+    np.testing.assert_allclose(controller.state.integrator, [9.9, 9.9 - 25.0 / STAGE_GAIN * DT * 5e-6], rtol=1e-12)
 
 
 def test_cross_coupling_off_ignores_kd_whatever_its_value() -> None:
@@ -216,6 +243,80 @@ def test_cross_coupling_reduces_the_contour_error_of_a_weak_pi() -> None:
     assert worst[2.0] < 0.75 * worst[0.0]
 
 
+def test_cross_coupling_off_ignores_kci_whatever_its_value() -> None:
+    runs = {}
+    for coupling_integral_gain in (0.0, 25.0, 500.0):
+        config = ControllerConfig(dt=DT, cross_coupling=False, u_initial=_rest_voltage(CENTRE + [RADIUS, 0]))
+        controller = CrossCouplingController(config, _gains(coupling_gain=2.0, coupling_integral_gain=coupling_integral_gain))
+        stage = FirstOrderStage(CENTRE + [RADIUS, 0], tau=(2e-3, 8e-3))
+        runs[coupling_integral_gain] = _run_circle(controller, stage, 300)[0]
+    np.testing.assert_array_equal(runs[0.0], runs[25.0])
+    np.testing.assert_array_equal(runs[0.0], runs[500.0])
+
+
+def _previous_law_commands(config: ControllerConfig, gains: Gains, stage: FirstOrderStage, samples: int) -> np.ndarray:
+    """Commands of the law before kci (I_k = I_{k-1} + ki dt e_k), written out independently, on the circle."""
+    integrator = np.array(config.u_initial)
+    tracking_rate = config.dt / config.tracking_time_constant
+    commands = []
+    for k in range(samples):
+        reference, _, tangent, curvature = _circle_sample(k)
+        error = reference - stage.position
+        eps = estimate_contour_error(config.estimator, error, tangent, curvature).vector
+        terms = gains.kp * error + gains.kd * eps
+        increment = (gains.ki * config.dt) * error
+        unsaturated = terms + (integrator + increment)
+        command = np.clip(unsaturated, config.u_min, config.u_max)
+        if config.anti_windup == "conditional":
+            winding = increment * (unsaturated - command) > 0.0
+            integrator = np.where(winding, integrator, integrator + increment)
+            command = np.clip(terms + integrator, config.u_min, config.u_max)
+        else:
+            integrator = integrator + increment
+            if config.anti_windup == "back_calculation":
+                integrator = integrator - tracking_rate * (unsaturated - command)
+        commands.append(command)
+        stage.step(command)
+    return np.array(commands)
+
+
+@pytest.mark.parametrize("anti_windup", ["none", "conditional", "back_calculation"])
+def test_kci_zero_reproduces_the_previous_law_bit_for_bit(anti_windup: str) -> None:
+    # u_min = 4.15 V clips the low side of the circle (4.10..4.23 V on each axis), so the
+    # anti-windup branch is part of the comparison
+    config = ControllerConfig(
+        dt=DT, u_min=(4.15, 4.15), anti_windup=anti_windup, u_initial=_rest_voltage(CENTRE + [RADIUS, 0])
+    )
+    gains = _gains(loop_gain=0.5, integral_time=10e-3, coupling_gain=1.0, coupling_integral_gain=0.0)
+    start = CENTRE + [RADIUS, 0]
+    commands = _run_circle(CrossCouplingController(config, gains), FirstOrderStage(start, tau=(2e-3, 8e-3)), 1500)[0]
+    previous = _previous_law_commands(config, gains, FirstOrderStage(start, tau=(2e-3, 8e-3)), 1500)
+    np.testing.assert_array_equal(commands, previous)
+    assert np.sum(commands == 4.15) > 100
+
+
+@pytest.mark.parametrize(
+    ("axial", "tau", "worst_nm"),
+    [
+        # weak PI (kp g = 0.3, Ti = 30 ms), as in the static-kd test above; measured 86.2 -> 20.5 nm
+        ({"loop_gain": 0.3, "integral_time": 30e-3}, (1e-3, 20e-3), (86.2, 20.5)),
+        # integral-only axes, ki g = 30/s (the brief's piezo tuning); measured 8.07 -> 4.86 nm
+        ({"loop_gain": 1e-9, "integral_time": 1e-9 / 30.0}, (1e-3, 20e-3), (8.07, 4.86)),
+    ],
+)
+def test_the_cross_coupling_integral_lowers_the_steady_contour_error_on_the_circle(axial, tau, worst_nm) -> None:
+    worst = {}
+    for coupling_integral_gain in (0.0, 25.0):
+        config = ControllerConfig(dt=DT, u_initial=_rest_voltage(CENTRE + [RADIUS, 0]))
+        controller = CrossCouplingController(config, _gains(**axial, coupling_integral_gain=coupling_integral_gain))
+        stage = FirstOrderStage(CENTRE + [RADIUS, 0], tau=tau)
+        # exact contour error over the second turn (the first is the start transient; turns 2..6 agree to 1e-3 nm)
+        worst[coupling_integral_gain] = np.max(np.abs(_run_circle(controller, stage, 2000)[2][1000:]))
+    assert worst[0.0] == pytest.approx(worst_nm[0] * NM, rel=0.01)
+    assert worst[25.0] == pytest.approx(worst_nm[1] * NM, rel=0.01)
+    assert worst[25.0] < 0.65 * worst[0.0]
+
+
 @pytest.mark.parametrize("estimator", ["linear", "circle", "curvature"])
 def test_the_contour_output_is_the_chosen_estimator_and_kd_multiplies_its_vector(estimator: str) -> None:
     config = ControllerConfig(dt=DT, estimator=estimator, anti_windup="none", u_initial=(5.0, 5.0))
@@ -236,12 +337,16 @@ def test_the_contour_output_is_the_chosen_estimator_and_kd_multiplies_its_vector
 # ---- bumpless changes -----------------------------------------------------------------------
 
 
-def _step_change(change, samples: int = 400, at: int = 250) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The same circle run with and without ``change`` applied before sample ``at``: commands and errors."""
+def _step_change(
+    change, samples: int = 400, at: int = 250, gains: Gains | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The same circle run with and without ``change`` applied before sample ``at``: commands and errors.
+
+    ``gains`` default to ``_gains(coupling_gain=1.0)``."""
     results = []
     for apply in (False, True):
         config = ControllerConfig(dt=DT, u_initial=_rest_voltage(CENTRE + [RADIUS, 0]))
-        controller = CrossCouplingController(config, _gains(coupling_gain=1.0))
+        controller = CrossCouplingController(config, gains if gains is not None else _gains(coupling_gain=1.0))
         stage = FirstOrderStage(CENTRE + [RADIUS, 0], tau=(2e-3, 8e-3))
         results.append(_run_circle(controller, stage, samples, at if apply else None, change))
     (unchanged, errors, _), (changed, _, _) = results
@@ -271,6 +376,42 @@ def test_a_ki_change_is_bumpless_by_construction() -> None:
     new = replace(old, ki=10 * old.ki)
     unchanged, changed, errors = _step_change(lambda c: c.set_gains(new), at=at)
     np.testing.assert_allclose(changed[at] - unchanged[at], (new.ki - old.ki) * DT * errors[at], atol=1e-12)
+
+
+def _linear_eps(k: int, error: np.ndarray) -> np.ndarray:
+    """eps_vec = (I - t t^T) e at sample k of the circle (m)."""
+    _, _, tangent, curvature = _circle_sample(k)
+    return estimate_contour_error("linear", error, tangent, curvature).vector
+
+
+def test_a_kci_change_is_bumpless_by_construction() -> None:
+    at = 250
+    old = _gains(coupling_gain=1.0, coupling_integral_gain=10.0)
+    new = replace(old, kci=10 * old.kci)
+    unchanged, changed, errors = _step_change(lambda c: c.set_gains(new), at=at, gains=old)
+    np.testing.assert_array_equal(changed[:at], unchanged[:at])
+    eps = np.array([_linear_eps(k, errors[k]) for k in range(at + 1)])
+    # kci weights the increment only: the outputs differ by (kci_new - kci_old) dt eps_k alone
+    np.testing.assert_allclose(changed[at] - unchanged[at], (new.kci - old.kci) * DT * eps[at], rtol=0, atol=1e-15)
+    jump = np.max(np.abs(changed[at] - changed[at - 1]))
+    usual = np.max(np.abs(np.diff(unchanged[at - 20 : at + 20], axis=0)))
+    # an integrator of eps multiplied by kci would step by (kci_new - kci_old) * integral of eps
+    naive = np.max(np.abs((new.kci - old.kci) * DT * eps.sum(axis=0)))
+    # measured: jump 0.412 mV (0.085 mV of it from the new kci), usual 0.414 mV; naive 13.5 mV
+    assert jump <= 1.1 * usual
+    assert naive > 20 * jump
+
+
+def test_switching_cross_coupling_off_with_kci_on_keeps_the_integral_and_is_bumpless() -> None:
+    at = 250
+    gains = _gains(coupling_gain=1.0, coupling_integral_gain=25.0)
+    unchanged, changed, errors = _step_change(lambda c: c.set_config(replace(c.config, cross_coupling=False)), at=at, gains=gains)
+    eps_now, eps_before = _linear_eps(at, errors[at]), _linear_eps(at - 1, errors[at - 1])
+    # kd is absorbed as for any term (its change of eps remains); the kci increment of this sample is dropped
+    expected = -gains.kd * (eps_now - eps_before) - gains.kci * DT * eps_now
+    np.testing.assert_allclose(changed[at] - unchanged[at], expected, rtol=0, atol=1e-15)
+    usual = np.max(np.abs(np.diff(unchanged[at - 20 : at + 20], axis=0)))
+    assert np.max(np.abs(changed[at] - changed[at - 1])) <= 1.5 * usual
 
 
 def _terms(config: ControllerConfig, gains: Gains, k: int, error: np.ndarray) -> np.ndarray:
@@ -324,10 +465,15 @@ def test_a_batched_step_equals_independent_single_steps_exactly() -> None:
     rng = np.random.default_rng(3)
     batch = 5
     kp = rng.uniform(0.2, 0.8, (batch, 2)) / STAGE_GAIN
-    gains = Gains(kp=kp, ki=kp / rng.uniform(5e-3, 20e-3, (batch, 2)), kd=rng.uniform(0, 2, (batch, 2)) / STAGE_GAIN)
+    kci = rng.uniform(0, 50, (batch, 2)) / STAGE_GAIN
+    kci[0] = 0.0  # a row without the kci term runs the kci-free path as a single controller
+    gains = Gains(kp=kp, ki=kp / rng.uniform(5e-3, 20e-3, (batch, 2)), kd=rng.uniform(0, 2, (batch, 2)) / STAGE_GAIN, kci=kci)
     config = ControllerConfig(dt=DT, estimator="circle", ff_velocity_gain=(1e-3 / STAGE_GAIN,) * 2, u_initial=(4.0, 4.2))
     batched = CrossCouplingController(config, gains)
-    singles = [CrossCouplingController(config, Gains(kp=gains.kp[i], ki=gains.ki[i], kd=gains.kd[i])) for i in range(batch)]
+    singles = [
+        CrossCouplingController(config, Gains(kp=gains.kp[i], ki=gains.ki[i], kd=gains.kd[i], kci=gains.kci[i]))
+        for i in range(batch)
+    ]
     stages = FirstOrderStage(np.tile(CENTRE, (batch, 1)), tau=(2e-3, 8e-3))
     for k in range(200):
         reference, velocity, tangent, curvature = _circle_sample(k)
@@ -435,6 +581,14 @@ def test_bad_gains_are_rejected_and_batches_must_match() -> None:
         Gains(kp=(1.0, 1.0), ki=(np.nan, 0.0), kd=(0.0, 0.0))
     with pytest.raises(ValueError, match="different batch sizes"):
         Gains(kp=np.ones((3, 2)), ki=np.ones((4, 2)), kd=(0.0, 0.0))
+    with pytest.raises(ValueError, match="kci must be >= 0"):
+        Gains(kp=(1.0, 1.0), ki=(1.0, 1.0), kd=(0.0, 0.0), kci=(0.0, -1.0))
+    with pytest.raises(ValueError, match="kci contains NaN or inf"):
+        Gains(kp=(1.0, 1.0), ki=(1.0, 1.0), kd=(0.0, 0.0), kci=(np.inf, 0.0))
+    with pytest.raises(ValueError, match=r"different batch sizes \[3, 5\]"):
+        Gains(kp=np.ones((3, 2)), ki=(1.0, 1.0), kd=(0.0, 0.0), kci=np.ones((5, 2)))
+    np.testing.assert_array_equal(Gains(kp=(1.0, 1.0), ki=(1.0, 1.0), kd=(0.0, 0.0)).kci, [0.0, 0.0])
+    assert Gains(kp=(1.0, 1.0), ki=(1.0, 1.0), kd=(0.0, 0.0), kci=np.ones((6, 2))).batch == 6
     batched = Gains(kp=np.ones((3, 2)), ki=(0.0, 0.0), kd=(0.0, 0.0))
     with pytest.raises(ValueError, match="batched for B = 3"):
         CrossCouplingController(ControllerConfig(dt=DT), batched, batch=4)

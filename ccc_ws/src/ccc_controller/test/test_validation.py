@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ccc_controller.law import ControllerConfig, Gains
+from ccc_controller.parameters import DEFAULTS, FLOAT_PARAMETERS, GAIN_LIMIT, PARAMETER_NAMES
 from ccc_controller.validation import (
     AMPLIFIER_GAIN_V_PER_V,
     AMPLIFIER_INPUT_MAX_V,
@@ -29,6 +30,8 @@ def _parameters(**changes: object) -> dict[str, object]:
         "ki_y": 9.0e6,
         "kd_x": 1.5e5,
         "kd_y": 1.6e5,
+        "kci_x": 4.0e6,
+        "kci_y": 4.5e6,
         "cross_coupling": True,
         "estimator": "circle",
         "anti_windup": "conditional",
@@ -61,6 +64,12 @@ def test_good_gains_pass_and_bad_ones_say_which_and_why() -> None:
     assert "kp must be numeric" in validate_gains(("1", "2"), (1.0, 1.0), (1.0, 1.0))
     assert "shape (2,) or (B, 2)" in validate_gains((1.0, 1.0, 1.0), (1.0, 1.0), (1.0, 1.0))
     assert "different batch sizes [2, 3]" in validate_gains(np.ones((2, 2)), np.ones((3, 2)), (1.0, 1.0))
+    # kci (cross-coupling integral, V/(m s)) is checked like the others; omitted it is 0 (eq. 15 as printed)
+    assert validate_gains((1e5, 1e5), (1e7, 1e7), (0.0, 2e5), (4e6, 4e6)) is None
+    assert validate_gains(np.ones((4, 2)), (1.0, 1.0), (1.0, 1.0), np.zeros((4, 2))) is None
+    assert "kci must be >= 0 (V/(m s))" in validate_gains((1.0, 1.0), (1.0, 1.0), (1.0, 1.0), (0.0, -4e6))
+    assert "kci contains NaN or inf" in validate_gains((1.0, 1.0), (1.0, 1.0), (1.0, 1.0), (np.nan, 0.0))
+    assert "different batch sizes [2, 5]" in validate_gains(np.ones((2, 2)), (1.0, 1.0), (1.0, 1.0), np.ones((5, 2)))
 
 
 def test_limits_must_be_ordered_finite_and_inside_the_amplifier_input() -> None:
@@ -87,6 +96,10 @@ def test_a_complete_parameter_set_is_accepted_and_ints_count_as_floats() -> None
         ({"kd_x": None}, "kd_x must be a number"),
         ({"kp_y": float("nan")}, "kp contains NaN or inf"),
         ({"ki_x": -1.0}, "ki must be >= 0"),
+        ({"kci_y": -1.0}, "kci must be >= 0"),
+        ({"kci_x": float("inf")}, "kci contains NaN or inf"),
+        ({"kci_x": "4e6"}, "kci_x must be a number"),
+        ({"kci_y": False}, "kci_y must be a number"),
         ({"cross_coupling": "true"}, "cross_coupling must be a bool"),
         ({"cross_coupling": 1}, "cross_coupling must be a bool"),
         ({"estimator": "spline"}, "estimator must be one of ['linear', 'circle', 'curvature']"),
@@ -108,6 +121,10 @@ def test_missing_parameters_are_named() -> None:
     parameters = _parameters()
     del parameters["kd_y"], parameters["anti_windup"]
     assert "missing controller parameters ['kd_y', 'anti_windup']" in validate_controller_parameters(parameters)
+    # kci is required like every other name (the node and parameters.DEFAULTS always provide it)
+    parameters = _parameters()
+    del parameters["kci_x"]
+    assert "missing controller parameters ['kci_x']" in validate_controller_parameters(parameters)
 
 
 def test_the_tracking_time_constant_is_checked_against_dt_when_given() -> None:
@@ -120,6 +137,7 @@ def test_parameters_build_the_config_and_gains_and_round_trip() -> None:
     assert isinstance(config, ControllerConfig) and isinstance(gains, Gains)
     assert config.dt == DT and config.estimator == "circle" and config.anti_windup == "conditional"
     np.testing.assert_array_equal(gains.kd, [1.5e5, 1.6e5])
+    np.testing.assert_array_equal(gains.kci, [4.0e6, 4.5e6])
     np.testing.assert_array_equal(config.u_min, [0.0, 0.5])
     np.testing.assert_array_equal(config.ff_position_gain, [1.6e5, 1.7e5])
     # u_initial: 0 V (amplifier off) moved into the limits
@@ -135,6 +153,14 @@ def test_defaults_flatten_to_valid_parameters() -> None:
     assert validate_controller_parameters(flat, dt=DT) is None
     assert flat["tracking_time_constant"] == 5 * DT and flat["anti_windup"] == "back_calculation"
     assert (flat["u_min_x"], flat["u_max_y"], flat["estimator"], flat["cross_coupling"]) == (0.0, 10.0, "linear", True)
+    assert (flat["kci_x"], flat["kci_y"]) == (0.0, 0.0)
+
+
+def test_the_node_parameter_table_declares_every_controller_parameter() -> None:
+    assert set(CONTROLLER_PARAMETERS) <= set(PARAMETER_NAMES)
+    assert validate_controller_parameters(DEFAULTS, dt=DT) is None
+    kci = {name: (default, low, high) for name, default, _, low, high in FLOAT_PARAMETERS if name.startswith("kci")}
+    assert kci == {"kci_x": (0.0, 0.0, GAIN_LIMIT), "kci_y": (0.0, 0.0, GAIN_LIMIT)}
 
 
 def test_building_from_rejected_parameters_raises_the_reason() -> None:

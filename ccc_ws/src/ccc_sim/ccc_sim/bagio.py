@@ -57,12 +57,14 @@ CCC_TOPIC_TYPES: dict[str, str] = {
     "/ccc/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
     "/ccc/setpoint": "geometry_msgs/msg/PointStamped",
     "/stage/position": "geometry_msgs/msg/PointStamped",
+    "/stage/true_position": "geometry_msgs/msg/PointStamped",
     "/stage/command": "geometry_msgs/msg/Vector3Stamped",
     "/ccc/tracking_error": "geometry_msgs/msg/Vector3Stamped",
     "/ccc/contour_error": "geometry_msgs/msg/Vector3Stamped",
     "/ccc/controller_config": "std_msgs/msg/String",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/clock": "rosgraph_msgs/msg/Clock",
+    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
 CCC_TOPICS: tuple[str, ...] = tuple(CCC_TOPIC_TYPES)
 # /diagnostics and /clock exist in any ROS graph: only these say that a bag recorded a ccc run.

@@ -316,7 +316,7 @@ def plot_run(run: Run, out: Path, slug: str, magnification: Optional[float]) -> 
               label=f"actual, contour error magnified x{factor:g}")
     axes.set(xlabel="x (µm)", ylabel="y (µm)", title=f"{run.label}: commanded vs actual path", aspect="equal")
     axes.ticklabel_format(useOffset=False)
-    axes.legend(loc="best", fontsize=8)
+    axes.legend(loc="upper left", fontsize=8)  # a corner: the circle leaves them empty
     figure.tight_layout()
     figure.savefig(out / names[0], dpi=120)
     plt.close(figure)

@@ -92,7 +92,7 @@ def run_all(out: FilePath, rate: float, seed: int, presets: Sequence[str], contr
                     _wait_for_end(progress, duration, processes, name, started)
                 finally:
                     stop_all(processes)
-                print(f"\r{name:<28} done: {progress.samples} samples in {time.monotonic() - started:5.1f} s"
+                print(f"{chr(13) if sys.stdout.isatty() else ''}{name:<28} done: {progress.samples} samples in {time.monotonic() - started:5.1f} s"
                       f"{'':<20}", flush=True)
                 bags.append(bag)
     finally:
@@ -102,6 +102,7 @@ def run_all(out: FilePath, rate: float, seed: int, presets: Sequence[str], contr
 
 def _wait_for_end(progress: Progress, duration: float, processes, name: str, started: float) -> None:
     deadline = started + 30.0 + duration * RUN_TIMEOUT_FACTOR
+    reported = 0
     while progress.stamp_s < duration - 1e-9:
         dead = [p for p in processes if p.popen.poll() is not None]
         if dead:
@@ -111,9 +112,13 @@ def _wait_for_end(progress: Progress, duration: float, processes, name: str, sta
             raise RuntimeError(f"{name}: no progress past t={progress.stamp_s:.3f} s of {duration:.1f} s; "
                                "is another ROS graph on this ROS_DOMAIN_ID? (rerun with --verbose)")
         fraction = max(progress.stamp_s, 0.0) / duration
-        bar = "#" * int(fraction * 30)
-        print(f"\r{name:<28} [{bar:<30}] {100 * fraction:5.1f} %  t={max(progress.stamp_s, 0):5.2f}/{duration:.1f} s",
-              end="", flush=True)
+        if sys.stdout.isatty():
+            bar = "#" * int(fraction * 30)
+            print(f"\r{name:<28} [{bar:<30}] {100 * fraction:5.1f} %  t={max(progress.stamp_s, 0):5.2f}/{duration:.1f} s",
+                  end="", flush=True)
+        elif int(fraction * 4) > reported:  # a log, not a terminal: a line per quarter
+            reported = int(fraction * 4)
+            print(f"{name:<28} {25 * reported:3d} %", flush=True)
         time.sleep(0.25)
     time.sleep(0.5)  # let the recorder take the last samples before the driver is stopped
 

@@ -9,7 +9,7 @@ from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from ccc_sim.recorder import DEFAULT_TOPICS
+from ccc_sim.bagio import CCC_TOPICS
 from ccc_sim.suite import SUITE, lockstep_overrides
 
 
@@ -18,7 +18,7 @@ def _nodes(context):
     record = LaunchConfiguration("record").perform(context)
     actions = []
     if record:
-        actions.append(ExecuteProcess(cmd=["ros2", "bag", "record", "-s", "mcap", "-o", record, *DEFAULT_TOPICS],
+        actions.append(ExecuteProcess(cmd=["ros2", "bag", "record", "-s", "mcap", "-o", record, *CCC_TOPICS],
                                       output="screen"))
     for spec in SUITE:
         overrides = dict(spec.overrides)

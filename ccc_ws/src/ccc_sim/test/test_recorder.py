@@ -189,9 +189,12 @@ def test_offered_qos_is_recorded_the_way_rosbag2_writes_it() -> None:
 def test_no_message_lost_at_1khz_and_sigint_closes_the_bag(
         tmp_path: Path, ros_env: dict[str, str], processes: list[Process]) -> None:
     bag = tmp_path / "run"
-    # The publisher latches its description before the recorder exists: both must be discovered late.
-    publisher = start_publisher(processes, ros_env, tmp_path, 1000.0, 3.0, CONTROL_RATE_TOPICS)
     recorder = start_recorder(processes, ros_env, bag)
+    recorder.wait_for("recording to", 10.0)
+    assert not any("subscribed" in line for line in recorder.lines)
+    # Every topic appears after the recorder started; the description is published once, at once,
+    # before the recorder can have subscribed: only transient-local delivery brings it.
+    publisher = start_publisher(processes, ros_env, tmp_path, 1000.0, 3.0, CONTROL_RATE_TOPICS)
     total = wait_until_all_on_disk(recorder, publisher, 3000, len(CONTROL_RATE_TOPICS), 20.0)
     assert recorder.stop(signal.SIGINT) == 0
 
