@@ -96,6 +96,10 @@ def run(node_factory: Callable[[], Node], args: Optional[list[str]] = None,
         (spin or rclpy.spin)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C invalidated the context while a callback was publishing: a clean stop, not an error.
     finally:
         if node is not None:
             node.destroy_node()
