@@ -2,10 +2,10 @@
 
 :func:`simulate_batch` runs B gain sets at once (one controller and one stage model, both
 vectorised over the batch), which is what makes a search over thousands of gain sets take seconds.
-``python -m ccc_sim.tuning`` searches PI gains (shared by ``pi`` and ``pi+ccc``, as the paper
-compares them) and then the cross-coupling gain, scores each on both presets by the max true contour
-error (the noise-free position, so the search does not chase sensor noise), and prints the best
-parameter set as a ready ``controller.yaml`` section.
+``python -m ccc_sim.tuning`` commissions the axial loops with a gain margin, then searches the
+cross-coupling gains (see :func:`search`), scoring each gain set on both presets by the max true
+contour error (the noise-free position, so the search does not chase sensor noise), and prints the
+result as ready ``controller.yaml`` lines.
 """
 from __future__ import annotations
 
@@ -24,9 +24,6 @@ from ccc_paths.path import SCORED_LABELS
 from ccc_paths.presets import PRESETS, PresetParams, build_preset
 from ccc_paths.reference import NS_PER_S, reference_from_path, sample_times_ns
 from ccc_sim.model import PiezoStage, StageParams, default_stage_yaml, nominal_gain_m_per_volt
-
-GAIN_NAMES = ("kp", "ki", "kd")
-
 
 @dataclass(frozen=True)
 class BatchResult:
@@ -72,53 +69,78 @@ def simulate_batch(preset: str, base: Mapping[str, Any], gains: Gains, rate: flo
     return BatchResult(*stats(measured_scored), *stats(true_scored))
 
 
-def gains_from_columns(kp: NDArray[np.float64], ki: NDArray[np.float64], kd: NDArray[np.float64]) -> Gains:
+def gains_from_columns(kp: NDArray[np.float64], ki: NDArray[np.float64], kd: NDArray[np.float64],
+                       kci: Optional[NDArray[np.float64]] = None) -> Gains:
     """Equal gains on x and y per batch member ((B,) columns -> (B,2))."""
-    return Gains(kp=np.repeat(kp[:, None], 2, 1), ki=np.repeat(ki[:, None], 2, 1), kd=np.repeat(kd[:, None], 2, 1))
+    both = lambda column: np.repeat(np.asarray(column, float)[:, None], 2, 1)  # noqa: E731
+    return Gains(kp=both(kp), ki=both(ki), kd=both(kd), kci=both(np.zeros_like(kp) if kci is None else kci))
 
 
 def worst_over_presets(base: Mapping[str, Any], gains: Gains, rate: float, seed: int,
-                       stage_params: StageParams) -> NDArray[np.float64]:
-    """Score per member: the worse of the two presets' max true contour error (m)."""
-    return np.max([simulate_batch(p, base, gains, rate, seed, stage_params).true_max_contour for p in PRESETS], axis=0)
+                       stage_params: StageParams) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per member: the worse of the two presets' max and RMS true contour error (m)."""
+    results = [simulate_batch(p, base, gains, rate, seed, stage_params) for p in PRESETS]
+    return (np.max([r.true_max_contour for r in results], axis=0),
+            np.max([r.true_rms_contour for r in results], axis=0))
 
 
-def search(base: Mapping[str, Any], rate: float, seed: int, stage_params: StageParams, samples: int,
-           rng: np.random.Generator) -> tuple[dict[str, float], dict[str, float]]:
-    """Log-uniform random search: PI gains with cross-coupling off, then kd with those PI gains."""
-    g0 = 1.0 / nominal_gain_m_per_volt(stage_params)  # V/m that move the stage by 1 m
-    kp = g0 * 10 ** rng.uniform(-3, 0, samples)
-    ki = g0 * 10 ** rng.uniform(0, 3, samples)
-    pi_base = dict(base, cross_coupling=False)
-    score = worst_over_presets(pi_base, gains_from_columns(kp, ki, np.zeros(samples)), rate, seed, stage_params)
-    best = int(np.argmin(score))
-    pi = {"kp": float(kp[best]), "ki": float(ki[best]), "score_nm": float(score[best] * 1e9)}
-    kd = g0 * 10 ** rng.uniform(-3, 0.5, samples)
-    ccc_base = dict(base, cross_coupling=True)
-    score = worst_over_presets(ccc_base, gains_from_columns(np.full(samples, pi["kp"]), np.full(samples, pi["ki"]), kd),
-                               rate, seed, stage_params)
-    best = int(np.argmin(score))
-    return pi, {"kd": float(kd[best]), "score_nm": float(score[best] * 1e9)}
+def integral_stability_limit(base: Mapping[str, Any], rate: float, seed: int, stage_params: StageParams,
+                             g0: float) -> float:
+    """The smallest axial ki*g (1/s) at which the PI-alone loop diverges (contour error > 1 um)."""
+    kig = np.arange(20.0, 400.0, 10.0)
+    zeros = np.zeros_like(kig)
+    worst, _ = worst_over_presets(dict(base, cross_coupling=False), gains_from_columns(zeros, kig * g0, zeros),
+                                  rate, seed, stage_params)
+    unstable = np.nonzero(~(worst < 1e-6))[0]
+    return float(kig[unstable[0]]) if len(unstable) else float(kig[-1])
+
+
+def search(base: Mapping[str, Any], rate: float, seed: int, stage_params: StageParams,
+           gain_margin: float = 6.0) -> dict[str, Any]:
+    """The method behind controller.yaml:
+
+    1. the axial loops are commissioned as a lab would, independently of the contour: integral
+       action at 1/``gain_margin`` of its stability limit (6 -> 15.6 dB gain margin);
+    2. with those axial gains fixed ("the same axial gains" of the paper's comparison) a grid over
+       the proportional gain kp, the static cross-coupling gain kd (eq. 15) and the cross-coupling
+       integral gain kci picks the lowest worst-case max true contour error over both presets.
+    All gains are expressed as multiples of g0 = 1/(plant gain), i.e. as loop gains.
+    """
+    g0 = 1.0 / nominal_gain_m_per_volt(stage_params)
+    limit = integral_stability_limit(base, rate, seed, stage_params, g0)
+    kig = 5.0 * np.floor(limit / gain_margin / 5.0)
+    grid = np.array([(kp, kd, kci) for kp in (0.0, 0.01, 0.02) for kd in (0.0, 0.01, 0.03)
+                     for kci in (0.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0)])
+    worst, rms = worst_over_presets(dict(base, cross_coupling=True),
+                                    gains_from_columns(grid[:, 0] * g0, np.full(len(grid), kig * g0),
+                                                       grid[:, 1] * g0, grid[:, 2] * g0), rate, seed, stage_params)
+    best = int(np.argmin(worst))
+    pi_alone = int(np.nonzero((grid == 0.0).all(axis=1))[0][0])
+    kp, kd, kci = grid[best] * g0
+    return {"g0": g0, "ki_stability_limit": limit, "ki": kig * g0, "kp": kp, "kd": kd, "kci": kci,
+            "pi_max_nm": worst[pi_alone] * 1e9, "pi_rms_nm": rms[pi_alone] * 1e9,
+            "ccc_max_nm": worst[best] * 1e9, "ccc_rms_nm": rms[best] * 1e9}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="ccc_tuning", description=__doc__.split("\n\n")[0])
     parser.add_argument("--rate", type=float, default=1000.0)
-    parser.add_argument("--samples", type=int, default=512, help="gain sets per stage of the search")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--feedforward", action="store_true",
-                        help="static position + velocity feed-forward from the model's nominal gain")
+    parser.add_argument("--gain-margin", type=float, default=6.0,
+                        help="axial integral gain = stability limit / this (default 6, i.e. 15.6 dB)")
     args = parser.parse_args(argv)
     stage_params = StageParams.from_yaml(default_stage_yaml())
-    base: dict[str, Any] = {}
-    if args.feedforward:
-        g0 = 1.0 / nominal_gain_m_per_volt(stage_params)
-        base.update(ff_position_gain_x=g0, ff_position_gain_y=g0)
-    pi, ccc = search(base, args.rate, args.seed, stage_params, args.samples, np.random.default_rng(args.seed))
-    print(f"PI alone: kp={pi['kp']:.4g} V/m ki={pi['ki']:.4g} V/(m s): worst max contour {pi['score_nm']:.2f} nm")
-    print(f"PI + CCC: kd={ccc['kd']:.4g} V/m: worst max contour {ccc['score_nm']:.2f} nm")
-    for axis in "xy":
-        print(f"    kp_{axis}: {pi['kp']:.6g}\n    ki_{axis}: {pi['ki']:.6g}\n    kd_{axis}: {ccc['kd']:.6g}")
+    r = search({}, args.rate, args.seed, stage_params, args.gain_margin)
+    g0 = r["g0"]
+    print(f"axial integral stability limit ki*g = {r['ki_stability_limit']:.0f} 1/s; "
+          f"axial ki*g = {r['ki'] / g0:.0f} 1/s")
+    print(f"PI alone : worst max contour {r['pi_max_nm']:.2f} nm, worst RMS {r['pi_rms_nm']:.2f} nm (true position)")
+    print(f"PI + CCC : worst max contour {r['ccc_max_nm']:.2f} nm, worst RMS {r['ccc_rms_nm']:.2f} nm "
+          f"with kp*g={r['kp'] / g0:.3g}, kd*g={r['kd'] / g0:.3g}, kci*g={r['kci'] / g0:.3g} 1/s")
+    print("controller.yaml:")
+    for name in ("kp", "ki", "kd", "kci"):
+        for axis in "xy":
+            print(f"    {name}_{axis}: {r[name]:.6g}")
     return 0
 
 
