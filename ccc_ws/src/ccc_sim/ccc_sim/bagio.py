@@ -64,7 +64,6 @@ CCC_TOPIC_TYPES: dict[str, str] = {
     "/ccc/controller_config": "std_msgs/msg/String",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/clock": "rosgraph_msgs/msg/Clock",
-    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
 CCC_TOPICS: tuple[str, ...] = tuple(CCC_TOPIC_TYPES)
 # /diagnostics and /clock exist in any ROS graph: only these say that a bag recorded a ccc run.
