@@ -15,7 +15,9 @@ from rosbags.rosbag2 import Writer as RosbagsWriter
 
 from ccc_sim.bagio import TYPESTORE, BagReader, BagReadError, BagWriter
 
-FIXTURES = Path("/work/shared/fixtures/rosbag2")
+# shared/ lies beside the checkout (here and in CI); CCC_ROSBAG2_FIXTURES overrides it
+FIXTURES = Path(os.environ.get("CCC_ROSBAG2_FIXTURES")
+                or Path(__file__).resolve().parents[4].parent / "shared" / "fixtures" / "rosbag2")
 FIXTURE_FOLDERS = sorted(p.parent for p in FIXTURES.rglob("metadata.yaml"))
 FIXTURE_FILES = sorted([*FIXTURES.rglob("*.mcap"), *FIXTURES.rglob("*.db3")])
 needs_fixtures = pytest.mark.skipif(not FIXTURES.exists(), reason="shared rosbag2 fixtures not present")

@@ -5,6 +5,7 @@ import csv
 import json
 import math
 import shutil
+import os
 from pathlib import Path
 from typing import Optional
 
@@ -17,7 +18,9 @@ from ccc_paths.path import ArcSegment, DwellSegment, LineSegment
 from ccc_paths.path import Path as ExactPath
 from ccc_sim.report import CSV_COLUMNS, load_run, main
 
-FIXTURES = Path("/work/shared/fixtures/rosbag2")
+# shared/ lies beside the checkout (here and in CI); CCC_ROSBAG2_FIXTURES overrides it
+FIXTURES = Path(os.environ.get("CCC_ROSBAG2_FIXTURES")
+                or Path(__file__).resolve().parents[4].parent / "shared" / "fixtures" / "rosbag2")
 FIXTURE_BAGS = sorted({p.parent for p in FIXTURES.rglob("metadata.yaml")} | set(FIXTURES.rglob("*.mcap"))
                       | set(FIXTURES.rglob("*.db3")))
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
