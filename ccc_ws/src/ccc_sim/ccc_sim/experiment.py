@@ -28,6 +28,7 @@ from ccc_paths.config import config_file, node_parameters
 from ccc_paths.path import SCORED_LABELS, Path
 from ccc_paths.presets import PRESETS, PresetParams, build_preset
 from ccc_paths.reference import NS_PER_S, Reference, reference_from_path, sample_times_ns
+from ccc_sim.analysis import align_run, segment_metrics
 from ccc_sim.model import PiezoStage, StageParams, default_stage_yaml
 
 CONTROLLERS = ("pi", "pi+ccc")
@@ -96,17 +97,20 @@ def run(preset: str, controller: str, rate: float = 1000.0, seed: int = 0,
 
 
 def score(record: RunRecord) -> dict[str, Any]:
-    """Max/RMS contour error (exact distance to the scored path) and max axial errors, in nm."""
-    scored = np.isin(record.labels, SCORED_LABELS)
-    result: dict[str, Any] = {"preset": record.preset, "controller": record.controller, "rate_hz": record.rate,
-                              "samples_scored": int(scored.sum())}
+    """Max/RMS contour error and max axial errors on the scored segments, in nm.
+
+    The same definition as ``ccc_report`` (:mod:`ccc_sim.analysis`): the contour error of a sample is
+    its exact distance to the path segment the reference is on at its time, so a report recomputed
+    from a recorded bag equals these figures.
+    """
+    result: dict[str, Any] = {"preset": record.preset, "controller": record.controller, "rate_hz": record.rate}
     for prefix, positions in (("", record.measured), ("true_", record.true)):
-        contour = record.path.distance(positions[scored], SCORED_LABELS)
-        axial = np.abs(record.reference.position[scored] - positions[scored])
-        result[f"{prefix}max_contour_error_nm"] = float(contour.max() * 1e9)
-        result[f"{prefix}rms_contour_error_nm"] = float(np.sqrt(np.mean(contour ** 2)) * 1e9)
-        result[f"{prefix}max_axial_error_x_nm"] = float(axial[:, 0].max() * 1e9)
-        result[f"{prefix}max_axial_error_y_nm"] = float(axial[:, 1].max() * 1e9)
+        overall = segment_metrics(align_run(record.path, record.reference.t_ns, positions), SCORED_LABELS)[-1]
+        result["samples_scored"] = overall.samples
+        result[f"{prefix}max_contour_error_nm"] = overall.contour_max * 1e9
+        result[f"{prefix}rms_contour_error_nm"] = overall.contour_rms * 1e9
+        result[f"{prefix}max_axial_error_x_nm"] = overall.axial_x_max * 1e9
+        result[f"{prefix}max_axial_error_y_nm"] = overall.axial_y_max * 1e9
     return result
 
 
