@@ -101,6 +101,7 @@ class ReferenceBuffer:
         self._ends: dict[int, int] = {}
         self._chunks: dict[int, Reference] = {}
         self._merged: Optional[Reference] = None
+        self._typical_period = NS_PER_S
 
     def insert(self, t0_ns: int, chunk: Reference) -> None:
         """Add one chunk. A chunk of a different trajectory (new t0) replaces everything held."""
@@ -128,6 +129,8 @@ class ReferenceBuffer:
             self._merged = Reference(*(np.concatenate([getattr(p, f) for p in parts])
                                        for f in ("t_ns", "position", "velocity", "acceleration",
                                                  "tangent", "curvature")))
+            times = self._merged.t_ns
+            self._typical_period = int(np.median(np.diff(times[:64]))) if len(times) > 1 else NS_PER_S
         return self._merged
 
     def lookup(self, t_ns: int) -> Optional[Reference]:
@@ -147,7 +150,7 @@ class ReferenceBuffer:
         if times[i] == t_ns:
             return ref.row(i)
         period = times[i] - times[i - 1]
-        if period > 4 * _median_period(times):
+        if period > 4 * self._typical_period:
             return None  # a chunk in between has not arrived yet
         w = (t_ns - times[i - 1]) / period
         lo, hi = ref.row(i - 1), ref.row(i)
@@ -160,10 +163,6 @@ class ReferenceBuffer:
         return Reference(np.array([t_ns], np.int64), lerp(lo.position, hi.position),
                          lerp(lo.velocity, hi.velocity), lerp(lo.acceleration, hi.acceleration),
                          tangent, lerp(lo.curvature, hi.curvature))
-
-
-def _median_period(times: NDArray[np.int64]) -> int:
-    return int(np.median(np.diff(times[: min(len(times), 64)]))) if len(times) > 1 else NS_PER_S
 
 
 def _at_rest(row: Reference, t_ns: int) -> Reference:

@@ -163,7 +163,7 @@ class TrajectoryPublisher(Node):
         self._reference_pub = self.create_publisher(MultiDOFJointTrajectory, "/ccc/reference", ros_util.REFERENCE)
         self._setpoint_pub = self.create_publisher(PointStamped, "/ccc/setpoint", ros_util.STREAM)
         self._start_srv = self.create_service(Trigger, "~/start", self._on_start)
-        self._path: Optional[Path] = None
+        self._reference: Optional[Reference] = None
         self._setpoint_timer = self.create_timer(1.0 / self.sample_rate, self._publish_setpoint)
         if self.get_parameter("start_mode").value == "auto":
             self.start()
@@ -184,7 +184,7 @@ class TrajectoryPublisher(Node):
                               ref.tangent[rows], ref.curvature[rows])
             self._reference_pub.publish(reference_chunk_message(t0_ns, chunk, self.frame_id))
         self._path_pub.publish(path_message(ref, self.frame_id))
-        self._path = path
+        self._reference = ref
         summary = (f"{values['preset']}: {len(ref)} samples at {self.sample_rate:g} Hz, "
                    f"{path.duration:.3f} s, starting at t={t0_ns / NS_PER_S:.3f} s")
         self.get_logger().info(f"published path {summary}")
@@ -199,22 +199,23 @@ class TrajectoryPublisher(Node):
         return response
 
     def _publish_setpoint(self) -> None:
-        if self._path is None:
+        """P at the current time, from the samples already computed (O(1) on the 1 kHz timer)."""
+        if self._reference is None:
             return
         now = self.get_clock().now()
-        t = now.nanoseconds / NS_PER_S
-        if not (self._path.segment_times[0] <= t <= self._path.segment_times[-1]):
+        t_ns = self._reference.t_ns
+        k = int(np.searchsorted(t_ns, now.nanoseconds, side="right")) - 1
+        if k < 0 or now.nanoseconds > t_ns[-1]:
             return
-        position = self._path.sample(np.array([t])).position[0]
         msg = PointStamped()
-        msg.header.stamp = now.to_msg()
+        msg.header.stamp = Time(nanoseconds=int(t_ns[k])).to_msg()
         msg.header.frame_id = self.frame_id
-        msg.point.x, msg.point.y = float(position[0]), float(position[1])
+        msg.point.x, msg.point.y = float(self._reference.position[k, 0]), float(self._reference.position[k, 1])
         self._setpoint_pub.publish(msg)
 
 
 def main(args: Optional[list[str]] = None) -> None:
-    ros_util.run(TrajectoryPublisher, args)
+    ros_util.run(TrajectoryPublisher, args, spin=ros_util.spin_events)
 
 
 if __name__ == "__main__":

@@ -85,7 +85,7 @@ class GraphClient:
         return received
 
     # parameter services (what `ros2 param get/set/describe` call) ------------------------------
-    def _call(self, srv_type: Any, service: str, request: Any, timeout: float = 10.0) -> Any:
+    def call(self, srv_type: Any, service: str, request: Any, timeout: float = 10.0) -> Any:
         client = self.node.create_client(srv_type, service)
         try:
             if not client.wait_for_service(timeout_sec=timeout):
@@ -103,19 +103,19 @@ class GraphClient:
     def set_parameters(self, node: str, values: Mapping[str, Any]) -> list:
         request = SetParameters.Request(parameters=[ParameterMsg(name=k, value=parameter_value(v))
                                                     for k, v in values.items()])
-        return list(self._call(SetParameters, f"/{node}/set_parameters", request).results)
+        return list(self.call(SetParameters, f"/{node}/set_parameters", request).results)
 
     def set_parameters_atomically(self, node: str, values: Mapping[str, Any]) -> Any:
         request = SetParametersAtomically.Request(parameters=[ParameterMsg(name=k, value=parameter_value(v))
                                                               for k, v in values.items()])
-        return self._call(SetParametersAtomically, f"/{node}/set_parameters_atomically", request).result
+        return self.call(SetParametersAtomically, f"/{node}/set_parameters_atomically", request).result
 
     def get_parameters(self, node: str, names: Sequence[str]) -> dict[str, Any]:
-        response = self._call(GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=list(names)))
+        response = self.call(GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=list(names)))
         return {name: python_value(v) for name, v in zip(names, response.values)}
 
     def describe_parameters(self, node: str, names: Sequence[str]) -> list:
-        return list(self._call(DescribeParameters, f"/{node}/describe_parameters",
+        return list(self.call(DescribeParameters, f"/{node}/describe_parameters",
                                DescribeParameters.Request(names=list(names))).descriptors)
 
 
