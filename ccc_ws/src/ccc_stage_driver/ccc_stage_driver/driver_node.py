@@ -117,7 +117,9 @@ class StageDriver(Node):
         self._published_at: dict[int, float] = {}  # k -> monotonic wall time the sample went out
         self.latencies = deque(maxlen=5000)  # round trips sample -> command (s), the newest
         self.answered_k = -1
-        self.counts = {"samples": 0, "late_commands": 0, "refused_commands": 0, "unmatched_commands": 0}
+        self.counts = {"samples": 0, "late_commands": 0, "missed_ticks": 0, "refused_commands": 0,
+                       "unmatched_commands": 0}
+        self._first_tick_ns: Optional[int] = None
         self.finished = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_publish_wall = 0.0
@@ -181,7 +183,7 @@ class StageDriver(Node):
         self.answered_k = k
         if k in self._published_at:
             self.latencies.append(time.monotonic() - self._published_at[k])
-        now_s = self._stage_time_ns(k) / NS_PER_S if self.mode == "lockstep" else self.get_clock().now().nanoseconds / NS_PER_S
+        now_s = (self._stage_time_ns(k) if self.mode == "lockstep" else self.get_clock().now().nanoseconds) / NS_PER_S
         reason = self.guard.offer((msg.vector.x, msg.vector.y), now_s)
         if reason:
             self.counts["refused_commands"] += 1
@@ -209,14 +211,25 @@ class StageDriver(Node):
 
     # real time ----------------------------------------------------------------------------------
     def _tick(self) -> None:
+        """Sample k on the wall-clock timer, stamped t_first + k / control_rate.
+
+        The simulated stage advances one period per tick, so its time is the stamp's time: when the
+        VM stalls and the timer skips ticks (counted in ``missed_ticks``), stage, stamps and reference
+        stay consistent and the run only takes longer (a hardware backend would stamp wall time).
+        """
         if self.finished:
             return
         now_ns = self.get_clock().now().nanoseconds
-        if self.counts["samples"]:
+        if self._first_tick_ns is None:
+            self._first_tick_ns = now_ns
+        else:
             if self.answered_k < self.k:
                 self.counts["late_commands"] += 1  # the answer to the previous sample missed its period
             self.k += 1
-        self._sample_and_publish(now_ns)
+            behind = (now_ns - self._first_tick_ns) / self.period_ns - self.k
+            self.counts["missed_ticks"] = max(self.counts["missed_ticks"], int(behind))
+        self._sample_and_publish(self._first_tick_ns + self._stage_time_ns(self.k))
+        # safety runs on the wall clock: a stale controller is stale in real time
         self.backend.write(self.guard.update(now_ns / NS_PER_S, 1.0 / self.control_rate))
 
     # diagnostics --------------------------------------------------------------------------------
