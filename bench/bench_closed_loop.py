@@ -86,13 +86,15 @@ def realtime(rates: list[float], seconds: float) -> list[dict]:
             stop_all(processes)
             client.close()
         row = {"rate_hz": rate, "samples": int(values["samples"]), "late_fraction": float(values["late_fraction"]),
+               "missed_ticks": int(values.get("missed_ticks", 0)),
                "latency_p50_ms": float(values.get("latency_p50_ms", "nan")),
                "latency_p99_ms": float(values.get("latency_p99_ms", "nan")),
                "latency_max_ms": float(values.get("latency_max_ms", "nan"))}
         rows.append(row)
         print(f"realtime {rate:>6g} Hz: {row['samples']} samples, {100 * (1 - row['late_fraction']):6.2f} % on time, "
               f"round trip p50 {row['latency_p50_ms']:.3f} ms, p99 {row['latency_p99_ms']:.3f} ms, "
-              f"max {row['latency_max_ms']:.3f} ms (last 5000 samples)", flush=True)
+              f"max {row['latency_max_ms']:.3f} ms (last 5000 samples); the timer fell {row['missed_ticks']} ticks behind",
+              flush=True)
     return rows
 
 

@@ -33,7 +33,7 @@ FloatArray = npt.NDArray[np.float64]
 Point = tuple[float, float]
 
 
-def _finite_float(value: Any, what: str) -> float:
+def finite_number(value: Any, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{what} must be a real number, got {value!r}")
     number = float(value)
@@ -49,11 +49,11 @@ def _point(value: Any, what: str) -> Point:
         raise ValueError(f"{what} must be a pair (x, y) of numbers in m, got {value!r}") from None
     if len(components) != 2:
         raise ValueError(f"{what} must be a pair (x, y) of numbers in m, got {len(components)} values")
-    return (_finite_float(components[0], f"{what}[0] (x)"), _finite_float(components[1], f"{what}[1] (y)"))
+    return (finite_number(components[0], f"{what}[0] (x)"), finite_number(components[1], f"{what}[1] (y)"))
 
 
 def _positive(value: Any, what: str) -> float:
-    number = _finite_float(value, what)
+    number = finite_number(value, what)
     if number <= 0.0:
         raise ValueError(f"{what} must be > 0, got {number!r}")
     return number
@@ -67,7 +67,7 @@ def _check_label(label: Any, kind: str) -> None:
 def _check_profile(profile: Any, ramp_fraction: Any, what: str) -> float:
     if profile not in PROFILES:
         raise ValueError(f"{what}: profile must be one of {PROFILES}, got {profile!r}")
-    ramp = _finite_float(ramp_fraction, f"{what}: ramp_fraction")
+    ramp = finite_number(ramp_fraction, f"{what}: ramp_fraction")
     if not 0.0 < ramp <= 0.5:
         raise ValueError(
             f"{what}: ramp_fraction must be in (0, 0.5] (fraction of the duration per blend), got {ramp!r}"
@@ -191,8 +191,8 @@ class ArcSegment:
         what = f"ArcSegment {self.label!r}"
         object.__setattr__(self, "center", _point(self.center, f"{what}: center"))
         object.__setattr__(self, "radius", _positive(self.radius, f"{what}: radius (m)"))
-        object.__setattr__(self, "start_angle", _finite_float(self.start_angle, f"{what}: start_angle (rad)"))
-        object.__setattr__(self, "sweep", _finite_float(self.sweep, f"{what}: sweep (rad)"))
+        object.__setattr__(self, "start_angle", finite_number(self.start_angle, f"{what}: start_angle (rad)"))
+        object.__setattr__(self, "sweep", finite_number(self.sweep, f"{what}: sweep (rad)"))
         object.__setattr__(self, "duration", _positive(self.duration, f"{what}: duration (s)"))
         object.__setattr__(self, "ramp_fraction", _check_profile(self.profile, self.ramp_fraction, what))
         if self.sweep == 0.0:
@@ -322,7 +322,7 @@ class Path:
         if not any(not isinstance(segment, DwellSegment) for segment in segments):
             raise ValueError("a Path needs at least one line or arc segment: a dwell borrows its tangent from one")
         self._segments: tuple[Segment, ...] = segments
-        self._t0 = _finite_float(t0, "t0 (s)")
+        self._t0 = finite_number(t0, "t0 (s)")
         durations = np.array([segment.duration for segment in segments])
         self._segment_times = self._t0 + np.concatenate(([0.0], np.cumsum(durations)))
         self._build_tables()
@@ -519,7 +519,7 @@ class Path:
             raise ValueError(f"path description field 'format' must be {PATH_FORMAT!r}, got {data.get('format')!r}")
         if "t0" not in data:
             raise ValueError("path description is missing field 't0' (start time in s)")
-        t0 = _finite_float(data["t0"], "path description field 't0'")
+        t0 = finite_number(data["t0"], "path description field 't0'")
         raw_segments = data.get("segments")
         if not isinstance(raw_segments, Sequence) or isinstance(raw_segments, (str, bytes)):
             raise ValueError(f"path description field 'segments' must be a list, got {type(raw_segments).__name__}")
@@ -621,7 +621,7 @@ def _segment_from_dict(raw: Any, index: int) -> Segment:
         if name in _POINT_FIELDS:
             fields[name] = _point(value, f"{where}: field {name!r}")
         elif name in _NUMBER_FIELDS:
-            fields[name] = _finite_float(value, f"{where}: field {name!r}")
+            fields[name] = finite_number(value, f"{where}: field {name!r}")
         else:
             fields[name] = value
     if kind == "dwell":

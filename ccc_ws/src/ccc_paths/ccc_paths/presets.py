@@ -22,6 +22,7 @@ from ccc_paths.path import (
     Path,
     Point,
     Profile,
+    finite_number,
 )
 
 PRESETS = ("line_circle", "tangent_circle")
@@ -60,14 +61,14 @@ class PresetParams:
         for name in ("diameter", "frequency", "line_duration", "line_length", "approach_duration",
                      "settle_duration", "sensor_range"):
             object.__setattr__(self, name, _positive(getattr(self, name), name))
-        object.__setattr__(self, "line_angle", _finite(self.line_angle, "line_angle"))
+        object.__setattr__(self, "line_angle", finite_number(self.line_angle, "line_angle"))
         object.__setattr__(self, "turns", _whole_number(self.turns))
         if isinstance(self.direction, bool) or self.direction not in (1, -1):
             raise ValueError(f"direction must be +1 (counter-clockwise) or -1 (clockwise), got {self.direction!r}")
         object.__setattr__(self, "direction", int(self.direction))
         if self.profile not in PROFILES:
             raise ValueError(f"profile must be one of {PROFILES}, got {self.profile!r}")
-        ramp = _finite(self.ramp_fraction, "ramp_fraction")
+        ramp = finite_number(self.ramp_fraction, "ramp_fraction")
         if not 0.0 < ramp <= 0.5:
             raise ValueError(f"ramp_fraction must be in (0, 0.5] (fraction of the duration per blend), got {ramp!r}")
         object.__setattr__(self, "ramp_fraction", ramp)
@@ -104,24 +105,15 @@ class PresetParams:
         return math.pi * self.diameter * self.frequency
 
 
-def _finite(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {number!r}")
-    return number
-
-
 def _positive(value: Any, name: str) -> float:
-    number = _finite(value, name)
+    number = finite_number(value, name)
     if number <= 0.0:
         raise ValueError(f"{name} must be > 0, got {number!r}")
     return number
 
 
 def _whole_number(value: Any) -> int:
-    number = _finite(value, "turns")
+    number = finite_number(value, "turns")
     if number != int(number) or number < 1:
         raise ValueError(f"turns must be a whole number >= 1 (full circles), got {value!r}")
     return int(number)
@@ -134,7 +126,7 @@ def _pair(value: Any, name: str) -> Point:
         raise ValueError(f"{name} must be a pair (x, y) in m, got {value!r}") from None
     if len(components) != 2:
         raise ValueError(f"{name} must be a pair (x, y) in m, got {len(components)} values")
-    return (_finite(components[0], f"{name}[0] (x)"), _finite(components[1], f"{name}[1] (y)"))
+    return (finite_number(components[0], f"{name}[0] (x)"), finite_number(components[1], f"{name}[1] (y)"))
 
 
 def preset_params_from_dict(data: Mapping[str, Any]) -> PresetParams:
