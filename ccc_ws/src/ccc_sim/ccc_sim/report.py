@@ -403,6 +403,18 @@ def _positive_factor(text: str) -> float:
     return value
 
 
+def summary_table(runs: Sequence[Run]) -> str:
+    """The terminal form of the report's run table (nm, all scored segments)."""
+    header = (f"{'run':<24}{'samples':>8}{'max ε':>10}{'RMS ε':>10}{'max |e_x|':>11}{'max |e_y|':>11}"
+              f"{'ctrl max ε_n':>14}")
+    lines = [header, f"{'':<32}{'(nm)':>10}{'(nm)':>10}{'(nm)':>11}{'(nm)':>11}{'(nm)':>14}", "-" * len(header)]
+    for run in runs:
+        m = run.overall
+        lines.append(f"{run.label:<24}{m.samples:>8}{m.contour_max * NM:>10.2f}{m.contour_rms * NM:>10.2f}"
+                     f"{m.axial_x_max * NM:>11.2f}{m.axial_y_max * NM:>11.2f}{m.controller_max * NM:>14.2f}")
+    return "\n".join(lines)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(
         prog="ccc_report",
@@ -424,10 +436,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if failed:
         return 1
     report = write_report(runs, args.out, export_csv=args.csv, magnification=args.magnify)
-    for run in runs:
-        m = run.overall
-        print(f"{run.label}: max ε {m.contour_max * NM:.3f} nm, RMS ε {m.contour_rms * NM:.3f} nm "
-              f"over {m.samples} scored samples")
+    print(summary_table(runs))
     print(f"report: {report}")
     return 0
 

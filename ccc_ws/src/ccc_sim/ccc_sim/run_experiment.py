@@ -144,7 +144,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 1
     from ccc_sim import report
 
-    code = report.main([*map(str, bags), "--out", str(args.out)])
+    print()
+    code = report.main([*map(str, bags), "--out", str(args.out), "--csv"])
     print(f"\nbags: {', '.join(str(b) for b in bags)}\nreport: {args.out / 'report.md'}")
     return code
 

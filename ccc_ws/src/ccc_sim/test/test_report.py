@@ -199,7 +199,8 @@ def test_report_files_table_and_csv_hold_the_known_numbers(
     assert float(rows[k]["e_x"]) == pytest.approx(float(rows[k]["ref_x"]) - measured[k, 0], abs=1e-18)
     assert (float(rows[k]["u_x"]), float(rows[k]["u_y"])) == (pytest.approx(k * 1e-3), pytest.approx(-k * 1e-3))
     assert float(rows[k]["controller_eps_n"]) == pytest.approx(2 * NM * math.cos(k))
-    assert "max ε 5.000 nm" in capsys.readouterr().out
+    run_row = capsys.readouterr().out.splitlines()[3]  # header, units, rule, then the run
+    assert run_row.split()[-5] == "5.00"  # max contour error (nm) in the printed summary table
 
 
 def test_polyline_fallback_without_the_description_scores_the_sampled_path(tmp_path: Path) -> None:
