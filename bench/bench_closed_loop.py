@@ -31,7 +31,9 @@ def offline_steps_per_second(batch: int, steps: int) -> float:
     """Plant + controller steps per second (a step of B members counts B)."""
     values = controller_parameters("pi+ccc")
     config, gains = config_and_gains_from_parameters(with_defaults(values), 1.0 / RATE)
-    batched = gains_from_columns(np.full(batch, gains.kp[0]), np.full(batch, gains.ki[0]), np.full(batch, gains.kd[0]))
+    # kci too: without it the batched law skips the contour integrator and times a cheaper law than the shipped one
+    batched = gains_from_columns(np.full(batch, gains.kp[0]), np.full(batch, gains.ki[0]), np.full(batch, gains.kd[0]),
+                                 np.full(batch, gains.kci[0]))
     law = CrossCouplingController(config, batched, batch=batch)
     stage = PiezoStage(StageParams.from_yaml(default_stage_yaml()), RATE, batch=batch, seed=0)
     reference, velocity = np.array([25e-6, 25e-6]), np.array([1e-6, 0.0])

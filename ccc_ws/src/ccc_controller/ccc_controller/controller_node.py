@@ -13,7 +13,6 @@ has, so a run never depends on message timing; in real time the last command is 
 from __future__ import annotations
 
 import json
-import math
 from typing import Any, Mapping, Optional
 
 import numpy as np
@@ -29,7 +28,7 @@ from ccc_controller.parameters import ANTI_WINDUP, FLOAT_PARAMETERS, PARAMETER_N
 from ccc_controller.validation import config_and_gains_from_parameters, validate_controller_parameters
 from ccc_paths import ros_util
 from ccc_paths.reference import (NS_PER_S, Reference, ReferenceBuffer, decode_curvature, decode_heading,
-                                 sample_times_ns)
+                                 sample_count, sample_times_ns)
 
 
 
@@ -72,12 +71,16 @@ class ControllerNode(Node):
                                          read_only=True)
         self.lockstep = bool(self.get_parameter("use_sim_time").value)
         values = ros_util.parameter_values(self, PARAMETER_NAMES)
-        reason = validate_controller_parameters(values)
+        dt = 1.0 / self.control_rate
+        # checked against dt too (tracking_time_constant >= dt): a change that passed without it would be
+        # accepted by ros2 param set and then make config_and_gains_from_parameters raise in the post-set callback
+        reason = validate_controller_parameters(values, dt)
         if reason:
             raise ValueError(f"invalid ccc_controller parameters: {reason}")
-        config, gains = config_and_gains_from_parameters(values, 1.0 / self.control_rate)
+        config, gains = config_and_gains_from_parameters(values, dt)
         self.law = CrossCouplingController(config, gains)
-        ros_util.install_validated_parameters(self, PARAMETER_NAMES, validate_controller_parameters,
+        ros_util.install_validated_parameters(self, PARAMETER_NAMES,
+                                              lambda merged: validate_controller_parameters(merged, dt),
                                               self._apply_parameters)
 
         self.reference = ReferenceBuffer()
@@ -124,8 +127,7 @@ class ControllerNode(Node):
             self.get_logger().error(f"ignoring malformed /ccc/path_description ({exc}); the path's end is unknown, "
                                     "so the controller holds the last reference it received")
             return
-        last_index = int(math.floor(duration * rate + 1e-9))
-        self.reference.set_end(t0_ns, int(sample_times_ns(t0_ns, rate, last_index + 1)[-1]))
+        self.reference.set_end(t0_ns, int(sample_times_ns(t0_ns, rate, sample_count(duration, rate))[-1]))
         self._retry_pending()
 
     def _retry_pending(self) -> None:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+from ccc_controller.validation import ANTI_WINDUP_MODES
+
 GAIN_LIMIT = 1e12  # descriptor range only; validate_controller_parameters checks the physics
 
 # (name, default, description, low, high)
@@ -29,7 +31,7 @@ FLOAT_PARAMETERS = (
     ("ff_position_gain_x", 0.0, "static feed-forward of the reference position, x (V/m)", 0.0, GAIN_LIMIT),
     ("ff_position_gain_y", 0.0, "static feed-forward of the reference position, y (V/m)", 0.0, GAIN_LIMIT),
 )
-ANTI_WINDUP = ("none", "conditional", "back_calculation")
+ANTI_WINDUP = ANTI_WINDUP_MODES  # one list: what the node offers is what the validation accepts
 PARAMETER_NAMES = [name for name, *_ in FLOAT_PARAMETERS] + ["cross_coupling", "estimator", "anti_windup"]
 DEFAULTS: dict[str, Any] = {name: default for name, default, *_ in FLOAT_PARAMETERS}
 DEFAULTS.update(cross_coupling=True, estimator="linear", anti_windup="back_calculation")

@@ -32,6 +32,15 @@ def sample_times_ns(t0_ns: int, sample_rate_hz: float, count: int) -> NDArray[np
     return np.int64(t0_ns) + np.round(k * (NS_PER_S / sample_rate_hz)).astype(np.int64)
 
 
+def sample_count(duration_s: float, sample_rate_hz: float) -> int:
+    """Samples k = 0..N-1 at t_k = t0 + k / f_s covering ``duration_s`` (the last at or before the end).
+
+    The one definition shared by the trajectory publisher (how many samples it sends), the controller
+    (where the reference ends) and the offline tools; the 1e-9 absorbs rounding of ``duration * f_s``.
+    """
+    return int(np.floor(duration_s * sample_rate_hz + 1e-9)) + 1
+
+
 def encode_heading(tangent: NDArray[np.float64]) -> NDArray[np.float64]:
     """Unit tangent (N,2) -> yaw quaternion components (N,2) = (z, w) = (sin(theta/2), cos(theta/2))."""
     half_yaw = 0.5 * np.arctan2(tangent[..., 1], tangent[..., 0])

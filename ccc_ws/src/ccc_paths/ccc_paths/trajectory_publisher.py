@@ -30,7 +30,7 @@ from ccc_paths import ros_util
 from ccc_paths.path import Path
 from ccc_paths.presets import PRESETS, PresetParams, build_preset
 from ccc_paths.reference import (NS_PER_S, Reference, encode_heading, encode_heading_rate, reference_from_path,
-                                 sample_times_ns)
+                                 sample_count, sample_times_ns)
 
 JOINT_NAME = "stage_xy"
 
@@ -175,7 +175,7 @@ class TrajectoryPublisher(Node):
         lockstep = self.get_parameter("use_sim_time").value
         t0_ns = now_ns if lockstep else now_ns + int(values["start_delay"] * NS_PER_S)
         path = build_preset(values["preset"], params, t0=t0_ns / NS_PER_S)
-        count = int(math.floor(path.duration * self.sample_rate + 1e-9)) + 1
+        count = sample_count(path.duration, self.sample_rate)
         ref = reference_from_path(path, sample_times_ns(t0_ns, self.sample_rate, count))
         self._description_pub.publish(String(data=path_description(path, t0_ns, values["preset"], params, self.sample_rate)))
         for start in range(0, len(ref), self.chunk_size):

@@ -3,7 +3,8 @@ import numpy as np
 
 from ccc_paths.presets import PresetParams, build_preset
 from ccc_paths.reference import (NS_PER_S, Reference, ReferenceBuffer, decode_curvature, decode_heading,
-                                 encode_heading, encode_heading_rate, reference_from_path, sample_times_ns)
+                                 encode_heading, encode_heading_rate, reference_from_path, sample_count,
+                                 sample_times_ns)
 
 RATE = 1000.0
 
@@ -11,6 +12,13 @@ RATE = 1000.0
 def test_sample_times_are_integer_nanoseconds_on_the_grid():
     t = sample_times_ns(5, 3000.0, 4)
     assert t.tolist() == [5, 5 + 333_333, 5 + 666_667, 5 + 1_000_000]
+
+
+def test_sample_count_covers_the_duration_with_the_last_sample_at_or_before_the_end():
+    assert sample_count(9.0, RATE) == 9001           # both ends on the grid
+    assert sample_count(1.001, RATE) == 1002          # 1.001 * 1000 = 1000.9999999999999: still on the grid
+    assert sample_count(0.0015, RATE) == 2            # 0, 1 ms; 2 ms is past the end
+    assert sample_count(0.0, RATE) == 1
 
 
 def test_heading_and_curvature_survive_the_encoding():

@@ -43,7 +43,11 @@ class NodeProcess:
 
 def start_process(name: str, argv: Sequence[str], env: Optional[Mapping[str, str]] = None,
                   echo: bool = True) -> NodeProcess:
-    popen = subprocess.Popen(list(argv), env=dict(env) if env is not None else None, stdout=subprocess.PIPE,
+    """Start one node process; it imports the packages this process imports (its PYTHONPATH is our
+    sys.path), so the ``python -m`` fallback of a source checkout finds them too."""
+    child_env = dict(os.environ if env is None else env)
+    child_env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    popen = subprocess.Popen(list(argv), env=child_env, stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True)
     process = NodeProcess(name, popen)
     threading.Thread(target=_forward, args=(process, echo), daemon=True).start()

@@ -28,6 +28,7 @@ from ccc_paths.config import config_file, node_parameters
 from ccc_paths.path import SCORED_LABELS, Path
 from ccc_paths.presets import PRESETS, PresetParams, build_preset
 from ccc_paths.reference import NS_PER_S, Reference, reference_from_path, sample_times_ns
+from ccc_paths.reference import sample_count as samples_covering
 from ccc_sim.analysis import align_run, segment_metrics
 from ccc_sim.model import PiezoStage, StageParams, default_stage_yaml
 
@@ -49,7 +50,7 @@ def controller_parameters(kind: str, params_file: Optional[FilePath] = None) -> 
 
 def sample_count(path: Path, rate: float) -> int:
     """Samples k = 0..N-1 at t_k = t0 + k / rate covering the whole path (the last at or before its end)."""
-    return int(np.floor(path.duration * rate + 1e-9)) + 1
+    return samples_covering(path.duration, rate)
 
 
 @dataclass(frozen=True)

@@ -81,9 +81,10 @@ def run_all(out: FilePath, rate: float, seed: int, presets: Sequence[str], contr
                 overrides = {
                     "trajectory_publisher": {"preset": preset, "sample_rate": rate},
                     "ccc_controller": {"cross_coupling": controller == "pi+ccc", "control_rate": rate},
-                    # the controller, the recorder and our progress display must all see sample 0
+                    # the controller, the recorder and our progress display must all see sample 0,
+                    # and the recorder must have matched the controller's topics as well
                     "stage_driver": {"control_rate": rate, "seed": seed, "duration": duration,
-                                     "wait_for_subscribers": 3},
+                                     "wait_for_subscribers": 3, "start_delay": 1.5},
                 }
                 progress.reset()
                 started = time.monotonic()

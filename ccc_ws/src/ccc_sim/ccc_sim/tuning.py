@@ -22,7 +22,7 @@ from ccc_controller.parameters import with_defaults
 from ccc_controller.validation import config_and_gains_from_parameters
 from ccc_paths.path import SCORED_LABELS
 from ccc_paths.presets import PRESETS, PresetParams, build_preset
-from ccc_paths.reference import NS_PER_S, reference_from_path, sample_times_ns
+from ccc_paths.reference import NS_PER_S, reference_from_path, sample_count, sample_times_ns
 from ccc_sim.model import PiezoStage, StageParams, default_stage_yaml, nominal_gain_m_per_volt
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ def simulate_batch(preset: str, base: Mapping[str, Any], gains: Gains, rate: flo
     config, _ = config_and_gains_from_parameters(with_defaults(base), 1.0 / rate)
     law = CrossCouplingController(config, gains, batch=batch)
     stage = PiezoStage(stage_params or StageParams.from_yaml(default_stage_yaml()), rate, batch=batch, seed=seed)
-    n = int(np.floor(path.duration * rate + 1e-9)) + 1
+    n = sample_count(path.duration, rate)
     ref = reference_from_path(path, sample_times_ns(0, rate, n))
     scored = np.isin(path.label_at(ref.t_ns / NS_PER_S), SCORED_LABELS)
     measured_scored = np.empty((int(scored.sum()), batch, 2))

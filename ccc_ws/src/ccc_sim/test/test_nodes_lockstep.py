@@ -40,7 +40,8 @@ def lockstep_suite(env, processes, preset: str, cross_coupling: bool, duration: 
     processes += start_suite(lockstep=True, env=env, echo=False, overrides={
         "trajectory_publisher": {"preset": preset},
         "ccc_controller": {"cross_coupling": cross_coupling},
-        "stage_driver": {"duration": duration, "seed": 0, "wait_for_subscribers": 2},  # the controller and us
+        # the controller and us; the delay lets our other subscriptions match the controller too
+        "stage_driver": {"duration": duration, "seed": 0, "wait_for_subscribers": 2, "start_delay": 2.0},
     })
 
 

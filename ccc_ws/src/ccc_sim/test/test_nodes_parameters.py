@@ -59,6 +59,7 @@ def test_atomic_set_of_both_axes(controller):
     {"kp_x": "fast"},                    # wrong type
     {"u_min_x": 6.0, "u_max_x": 5.0},    # limits crossed (atomic: checked together)
     {"estimator": "magic"},
+    {"tracking_time_constant": 0.0005},  # below dt = 1 ms: back-calculation would over-correct
     {"control_rate": 2000.0},            # read-only
 ])
 def test_invalid_sets_are_rejected_with_a_reason_and_change_nothing(controller, values):
@@ -68,6 +69,7 @@ def test_invalid_sets_are_rejected_with_a_reason_and_change_nothing(controller, 
     assert not result.successful
     assert result.reason, "a rejected set must say why"
     assert controller.get_parameters("ccc_controller", names) == before
+    assert controller.get_parameters("ccc_controller", ["kp_x"])["kp_x"] is not None, "the node must survive"
 
 
 def test_a_rejected_atomic_set_leaves_the_valid_half_unapplied(controller):

@@ -44,10 +44,15 @@ def guard_config_from_parameters(values: Mapping[str, Any]) -> GuardConfig:
 
 
 def validate_guard_parameters(values: Mapping[str, Any]) -> Optional[str]:
-    try:
-        numbers = {name: float(values[name]) for name in GUARD_PARAMETERS}
-    except (TypeError, ValueError):
-        return "voltage limits, margins, timeout and ramp rate must be numbers"
+    not_numbers = []
+    numbers = {}
+    for name in GUARD_PARAMETERS:
+        try:
+            numbers[name] = float(values[name])
+        except (TypeError, ValueError):
+            not_numbers.append(f"{name}={values[name]!r}")
+    if not_numbers:
+        return f"{', '.join(not_numbers)}: must be numbers (V, s, V/s as described)"
     bad = [name for name, value in numbers.items() if not math.isfinite(value)]
     if bad:
         return f"{', '.join(bad)} must be finite"

@@ -50,10 +50,13 @@ def validate_guard_config(config: GuardConfig) -> Optional[str]:
             return (f"voltage limits crossed on axis {'xy'[axis]}: u_min={config.u_min[axis]} V must be below "
                     f"u_max={config.u_max[axis]} V")
         if not config.u_min[axis] <= config.safe_value[axis] <= config.u_max[axis]:
-            return f"safe_value {config.safe_value[axis]} V on axis {'xy'[axis]} lies outside the voltage limits"
-    if config.refuse_margin < 0 or config.timeout <= 0 or config.ramp_rate <= 0:
-        return "refuse_margin must be >= 0 V, timeout > 0 s and ramp_rate > 0 V/s"
-    return None
+            return (f"safe_value {config.safe_value[axis]} V on axis {'xy'[axis]} lies outside the voltage limits "
+                    f"{config.u_min[axis]}..{config.u_max[axis]} V; choose a safe value within them")
+    problems = [f"{name} must be {rule}, got {value}" for name, value, ok, rule in (
+        ("refuse_margin", config.refuse_margin, config.refuse_margin >= 0, ">= 0 V"),
+        ("timeout", config.timeout, config.timeout > 0, "> 0 s"),
+        ("ramp_rate", config.ramp_rate, config.ramp_rate > 0, "> 0 V/s")) if not ok]
+    return "; ".join(problems) or None
 
 
 @dataclass
