@@ -33,3 +33,11 @@ def test_parse_set_types_values_like_yaml_and_rejects_malformed_items():
         "trajectory_publisher": {"preset": "tangent_circle"}}
     with pytest.raises(ValueError, match="NODE:PARAMETER:=VALUE"):
         parse_set(["kp_x=3"])
+
+
+def test_the_launch_file_is_valid_python_that_reads_the_suite():
+    from pathlib import Path
+
+    source = (Path(__file__).resolve().parents[1] / "launch" / "ccc_suite.launch.py").read_text()
+    compile(source, "ccc_suite.launch.py", "exec")  # launch/launch_ros are not installable here
+    assert "from ccc_sim.suite import SUITE" in source and "generate_launch_description" in source

@@ -122,8 +122,7 @@ class StageDriver(Node):
         self._published_at: dict[int, float] = {}  # k -> monotonic wall time the sample went out
         self.latencies = deque(maxlen=5000)  # round trips sample -> command (s), the newest
         self.answered_k = -1
-        self.counts = {"samples": 0, "late_commands": 0, "missed_ticks": 0, "refused_commands": 0,
-                       "unmatched_commands": 0}
+        self.counts = {"samples": 0, "late_commands": 0, "missed_ticks": 0, "unmatched_commands": 0}
         self._first_tick_ns: Optional[int] = None
         self.finished = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -191,7 +190,6 @@ class StageDriver(Node):
         now_s = (self._stage_time_ns(k) if self.mode == "lockstep" else self.get_clock().now().nanoseconds) / NS_PER_S
         reason = self.guard.offer((msg.vector.x, msg.vector.y), now_s)
         if reason:
-            self.counts["refused_commands"] += 1
             self.get_logger().error(f"refused command for sample {k}: {reason}; holding the last output",
                                     throttle_duration_sec=1.0)
         if self.mode == "lockstep" and k == self.k and not self.finished:
@@ -251,7 +249,8 @@ class StageDriver(Node):
         else:
             status.level, status.message = DiagnosticStatus.OK, "finished" if self.finished else "sampling"
         samples = self.counts["samples"]
-        values = dict(self.counts, mode=self.mode, state=self.guard.state.value, stale_events=self.guard.stale_events,
+        values = dict(self.counts, refused_commands=self.guard.refused, mode=self.mode, state=self.guard.state.value,
+                      stale_events=self.guard.stale_events,
                       late_fraction=self.counts["late_commands"] / samples if samples else 0.0,
                       stage_time=self._stage_time_ns(self.k) / NS_PER_S,
                       output_x=self.guard.output[0], output_y=self.guard.output[1])
