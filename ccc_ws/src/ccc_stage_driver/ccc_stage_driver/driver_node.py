@@ -161,15 +161,16 @@ class StageDriver(Node):
         self._published_at.pop(self.k - 64, None)
         self.counts["samples"] += 1
         stamp = Time(nanoseconds=stamp_ns).to_msg()
-        if self.mode == "lockstep":
-            self._clock_pub.publish(ClockMsg(clock=stamp))
+        # the sample first: it is on the critical path of the round trip, /clock and the true position are not
         self._pending_msg = point_message(stamp, self.frame_id, measured)
         self._position_pub.publish(self._pending_msg)
+        self._last_publish_wall = time.monotonic()
+        self._published_at.setdefault(self.k, self._last_publish_wall)
+        if self.mode == "lockstep":
+            self._clock_pub.publish(ClockMsg(clock=stamp))
         true_position = self.backend.true_position()
         if true_position is not None:
             self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
-        self._last_publish_wall = time.monotonic()
-        self._published_at.setdefault(self.k, self._last_publish_wall)
 
     def _matching_sample(self, stamp_ns: int) -> Optional[int]:
         for k in range(self.k, max(self.k - 64, -1), -1):
