@@ -73,17 +73,19 @@ def realtime(rates: list[float], seconds: float) -> list[dict]:
     for rate in rates:
         env = private_ros_env()
         client = GraphClient(env)
-        diagnostics = client.collect(DiagnosticArray, "/diagnostics", 10)
+        arrays = client.collect(DiagnosticArray, "/diagnostics", 10)
         processes = start_suite(env=env, echo=False, overrides={
             "trajectory_publisher": {"sample_rate": rate, "start_delay": 2.0},
             "ccc_controller": {"control_rate": rate},
             "stage_driver": {"control_rate": rate, "duration": seconds + 2.0},
         })
         try:
-            def finished() -> bool:
-                return bool(diagnostics) and any(s.message == "finished" for s in diagnostics[-1].status)
-            wait_until(finished, seconds + 60.0, f"the {rate:g} Hz run to finish", poll=0.2)
-            values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+            def driver_statuses() -> list:
+                return [s for a in arrays for s in a.status if s.name.startswith("stage_driver")]
+
+            wait_until(lambda: any(s.message == "finished" for s in driver_statuses()[-1:]), seconds + 60.0,
+                       f"the {rate:g} Hz run to finish", poll=0.2)
+            values = {kv.key: kv.value for kv in driver_statuses()[-1].values}
         finally:
             stop_all(processes)
             client.close()

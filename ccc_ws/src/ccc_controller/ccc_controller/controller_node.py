@@ -16,7 +16,9 @@ import json
 from typing import Any, Mapping, Optional
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
 from std_msgs.msg import String
@@ -97,6 +99,8 @@ class ControllerNode(Node):
         self.create_subscription(String, "/ccc/path_description", self._on_description, ros_util.LATCHED)
         self.create_subscription(PointStamped, "/stage/position", self._on_position,
                                  ros_util.STREAM if self.lockstep else ros_util.LATEST)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_config(values)
 
     # parameters -------------------------------------------------------------------------------
@@ -165,6 +169,21 @@ class ControllerNode(Node):
         self._tracking_pub.publish(vector_message(msg.header.stamp, self.frame_id, error[0], error[1]))
         self._contour_pub.publish(vector_message(msg.header.stamp, self.frame_id, contour[0], contour[1],
                                                  float(np.reshape(out.contour.signed, -1)[0])))
+
+    def _publish_diagnostics(self) -> None:
+        """1 Hz: samples answered, refused (non-finite) and held for want of a reference."""
+        status = DiagnosticStatus(name="ccc_controller: law", hardware_id="ccc_controller")
+        if self.counts["rejected_samples"]:
+            status.level = DiagnosticStatus.WARN
+            status.message = "non-finite samples were refused (last command held); check the sensor chain"
+        elif self.reference.samples is None:
+            status.level, status.message = DiagnosticStatus.OK, "waiting for /ccc/reference"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "controlling"
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
 
     def _publish_command(self, msg: PointStamped, t_ns: int, command: np.ndarray) -> None:
         answer = vector_message(msg.header.stamp, self.frame_id, command[0], command[1])
