@@ -42,7 +42,7 @@ def finite_number(value: Any, what: str) -> float:
     return number
 
 
-def _point(value: Any, what: str) -> Point:
+def point_pair(value: Any, what: str) -> Point:
     try:
         components = list(value)
     except TypeError:
@@ -52,7 +52,7 @@ def _point(value: Any, what: str) -> Point:
     return (finite_number(components[0], f"{what}[0] (x)"), finite_number(components[1], f"{what}[1] (y)"))
 
 
-def _positive(value: Any, what: str) -> float:
+def positive_number(value: Any, what: str) -> float:
     number = finite_number(value, what)
     if number <= 0.0:
         raise ValueError(f"{what} must be > 0, got {number!r}")
@@ -144,9 +144,9 @@ class LineSegment:
     def __post_init__(self) -> None:
         _check_label(self.label, "LineSegment")
         what = f"LineSegment {self.label!r}"
-        object.__setattr__(self, "start", _point(self.start, f"{what}: start"))
-        object.__setattr__(self, "end", _point(self.end, f"{what}: end"))
-        object.__setattr__(self, "duration", _positive(self.duration, f"{what}: duration (s)"))
+        object.__setattr__(self, "start", point_pair(self.start, f"{what}: start"))
+        object.__setattr__(self, "end", point_pair(self.end, f"{what}: end"))
+        object.__setattr__(self, "duration", positive_number(self.duration, f"{what}: duration (s)"))
         object.__setattr__(self, "ramp_fraction", _check_profile(self.profile, self.ramp_fraction, what))
         if self.start == self.end:
             raise ValueError(f"{what}: start and end coincide at {self.start}; use a DwellSegment to hold a point")
@@ -189,11 +189,11 @@ class ArcSegment:
     def __post_init__(self) -> None:
         _check_label(self.label, "ArcSegment")
         what = f"ArcSegment {self.label!r}"
-        object.__setattr__(self, "center", _point(self.center, f"{what}: center"))
-        object.__setattr__(self, "radius", _positive(self.radius, f"{what}: radius (m)"))
+        object.__setattr__(self, "center", point_pair(self.center, f"{what}: center"))
+        object.__setattr__(self, "radius", positive_number(self.radius, f"{what}: radius (m)"))
         object.__setattr__(self, "start_angle", finite_number(self.start_angle, f"{what}: start_angle (rad)"))
         object.__setattr__(self, "sweep", finite_number(self.sweep, f"{what}: sweep (rad)"))
-        object.__setattr__(self, "duration", _positive(self.duration, f"{what}: duration (s)"))
+        object.__setattr__(self, "duration", positive_number(self.duration, f"{what}: duration (s)"))
         object.__setattr__(self, "ramp_fraction", _check_profile(self.profile, self.ramp_fraction, what))
         if self.sweep == 0.0:
             raise ValueError(f"{what}: sweep must be non-zero (> 0 counter-clockwise, < 0 clockwise)")
@@ -238,8 +238,8 @@ class DwellSegment:
     def __post_init__(self) -> None:
         _check_label(self.label, "DwellSegment")
         what = f"DwellSegment {self.label!r}"
-        object.__setattr__(self, "point", _point(self.point, f"{what}: point"))
-        object.__setattr__(self, "duration", _positive(self.duration, f"{what}: duration (s)"))
+        object.__setattr__(self, "point", point_pair(self.point, f"{what}: point"))
+        object.__setattr__(self, "duration", positive_number(self.duration, f"{what}: duration (s)"))
 
     @property
     def start_point(self) -> Point:
@@ -619,7 +619,7 @@ def _segment_from_dict(raw: Any, index: int) -> Segment:
         if name == "kind":
             continue
         if name in _POINT_FIELDS:
-            fields[name] = _point(value, f"{where}: field {name!r}")
+            fields[name] = point_pair(value, f"{where}: field {name!r}")
         elif name in _NUMBER_FIELDS:
             fields[name] = finite_number(value, f"{where}: field {name!r}")
         else:

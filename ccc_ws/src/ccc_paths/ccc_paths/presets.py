@@ -23,6 +23,8 @@ from ccc_paths.path import (
     Point,
     Profile,
     finite_number,
+    point_pair,
+    positive_number,
 )
 
 PRESETS = ("line_circle", "tangent_circle")
@@ -60,7 +62,7 @@ class PresetParams:
     def __post_init__(self) -> None:
         for name in ("diameter", "frequency", "line_duration", "line_length", "approach_duration",
                      "settle_duration", "sensor_range"):
-            object.__setattr__(self, name, _positive(getattr(self, name), name))
+            object.__setattr__(self, name, positive_number(getattr(self, name), name))
         object.__setattr__(self, "line_angle", finite_number(self.line_angle, "line_angle"))
         object.__setattr__(self, "turns", _whole_number(self.turns))
         if isinstance(self.direction, bool) or self.direction not in (1, -1):
@@ -72,8 +74,8 @@ class PresetParams:
         if not 0.0 < ramp <= 0.5:
             raise ValueError(f"ramp_fraction must be in (0, 0.5] (fraction of the duration per blend), got {ramp!r}")
         object.__setattr__(self, "ramp_fraction", ramp)
-        object.__setattr__(self, "bias", _pair(self.bias, "bias"))
-        object.__setattr__(self, "rest", _pair(self.rest, "rest"))
+        object.__setattr__(self, "bias", point_pair(self.bias, "bias"))
+        object.__setattr__(self, "rest", point_pair(self.rest, "rest"))
         radius = self.radius
         for axis, centre in zip("xy", self.bias):
             if centre - radius < 0.0 or centre + radius > self.sensor_range:
@@ -105,28 +107,11 @@ class PresetParams:
         return math.pi * self.diameter * self.frequency
 
 
-def _positive(value: Any, name: str) -> float:
-    number = finite_number(value, name)
-    if number <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {number!r}")
-    return number
-
-
 def _whole_number(value: Any) -> int:
     number = finite_number(value, "turns")
     if number != int(number) or number < 1:
         raise ValueError(f"turns must be a whole number >= 1 (full circles), got {value!r}")
     return int(number)
-
-
-def _pair(value: Any, name: str) -> Point:
-    try:
-        components = list(value)
-    except TypeError:
-        raise ValueError(f"{name} must be a pair (x, y) in m, got {value!r}") from None
-    if len(components) != 2:
-        raise ValueError(f"{name} must be a pair (x, y) in m, got {len(components)} values")
-    return (finite_number(components[0], f"{name}[0] (x)"), finite_number(components[1], f"{name}[1] (y)"))
 
 
 def preset_params_from_dict(data: Mapping[str, Any]) -> PresetParams:

@@ -7,7 +7,7 @@ import os
 import random
 import threading
 import time
-from typing import Any, Callable, Mapping, Optional, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
