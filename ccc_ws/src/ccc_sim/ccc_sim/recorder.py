@@ -218,6 +218,10 @@ def main(args: Optional[list[str]] = None) -> int:
     except (ValueError, ParameterException) as error:
         print(f"{NODE_NAME}: {error}", file=sys.stderr)
         return 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGINT/SIGTERM invalidated the context while a callback ran: a clean stop, the bag is closed below
     finally:
         if node is not None:
             node.destroy_node()
