@@ -256,8 +256,9 @@ class BagReader:
                 layout = "folder-without-metadata"
                 notes.append("no metadata.yaml (the recorder did not close the bag): read the storage files directly")
             if not files:
+                what = "an unusable metadata.yaml" if metadata_file.exists() else "no metadata.yaml"
                 raise BagReadError(
-                    f"{path}: folder holds no metadata.yaml and no .mcap/.db3 file; pass a rosbag2 bag folder"
+                    f"{path}: folder holds {what} and no .mcap/.db3 file; pass a rosbag2 bag folder"
                 )
         else:
             if path.suffix not in (".mcap", ".db3"):
@@ -342,6 +343,11 @@ class BagReader:
             except ReaderError as error:
                 raise BagReadError(
                     f"{storage.path}: unreadable messages ({_one_line(error)}); record it again or pass another bag"
+                ) from None
+            except Exception as error:  # a corrupt chunk makes the parsers fail in many ways
+                raise BagReadError(
+                    f"{storage.path}: corrupt messages ({type(error).__name__}: {_one_line(error)}); "
+                    "record it again or pass another bag"
                 ) from None
 
     def messages(self, topics: Collection[str]) -> Iterator[tuple[RawMessage, Any]]:

@@ -1,4 +1,4 @@
-"""``ccc_report BAG... [--out DIR] [--csv]``: contour-error report of recorded ccc runs.
+"""``ccc_report BAG... [--out DIR] [--csv] [--magnify M]``: contour-error report of recorded ccc runs.
 
 For each bag: rebuild the path (exact geometry from ``/ccc/path_description``, else the sampled
 ``/ccc/path`` polyline), align the measured ``/stage/position`` with it (:mod:`ccc_sim.analysis`),
@@ -180,7 +180,7 @@ def _controller_label(configs: list[str], notes: list[str]) -> str:
     for text in configs:
         try:
             value = json.loads(text).get("cross_coupling")
-        except (json.JSONDecodeError, AttributeError):
+        except (json.JSONDecodeError, AttributeError, TypeError):
             continue
         if isinstance(value, bool):
             flags.append(value)
@@ -246,13 +246,17 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def write_markdown(runs: Sequence[Run], figures: dict[str, list[str]], csv_files: dict[str, str], file: Path) -> None:
+    """``report.md``; ``figures`` and ``csv_files`` are keyed by each run's slug (``_unique_slugs``: bag names
+    can repeat), the comparison figures by ''."""
     labels = _display_labels(runs)
+    slugs = _unique_slugs(runs)
+    scored = list(dict.fromkeys(m.label for run in runs for m in run.metrics[:-1]))
     lines = ["# ccc contour-error report", "",
              "Contour error ε: exact distance from each measured position (`/stage/position`) to the path segment the "
              "reference is on, computed by this report from the recorded path geometry; axial errors e = P(t) - A "
              "with P the path at the measurement's stamp; \"controller ε_n\": the signed contour error the controller "
              "published on `/ccc/contour_error` for the same samples. Only samples on the scored segments "
-             f"({', '.join(SCORED_LABELS)}) count.", "",
+             f"({', '.join(scored)}) count.", "",
              "## Runs (all scored segments)", ""]
     lines += _table(["run", "bag", "geometry"] + _METRIC_HEADER,
                     [[label, f"`{run.name}`", f"`{run.geometry_source}`"] + _metric_cells(run.overall)
@@ -260,14 +264,14 @@ def write_markdown(runs: Sequence[Run], figures: dict[str, list[str]], csv_files
     lines += ["", "## Per segment", ""]
     lines += _table(["run", "segment"] + _METRIC_HEADER,
                     [[label, m.label] + _metric_cells(m) for label, run in zip(labels, runs) for m in run.metrics[:-1]])
-    for label, run in zip(labels, runs):
+    for label, run, slug in zip(labels, runs, slugs):
         lines += ["", f"## {label}", "", f"Bag: `{run.bag}`", ""]
         lines += [f"- {note}" for note in run.notes]
         if run.notes:
             lines.append("")
-        if run.name in csv_files:
-            lines += [f"Aligned time series: [{csv_files[run.name]}]({csv_files[run.name]})", ""]
-        lines += [f"![{name}]({name})" for name in figures.get(run.name, [])]
+        if slug in csv_files:
+            lines += [f"Aligned time series: [{csv_files[slug]}]({csv_files[slug]})", ""]
+        lines += [f"![{name}]({name})" for name in figures.get(slug, [])]
     if "" in figures:
         lines += ["", "## Comparison", ""] + [f"![{name}]({name})" for name in figures[""]]
     file.write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -382,10 +386,10 @@ def write_report(runs: Sequence[Run], out: Path, *, export_csv: bool = False,
     figures: dict[str, list[str]] = {}
     csv_files: dict[str, str] = {}
     for run, slug in zip(runs, _unique_slugs(runs)):
-        figures[run.name] = plot_run(run, out, slug, magnification)
+        figures[slug] = plot_run(run, out, slug, magnification)
         if export_csv:
-            csv_files[run.name] = f"{slug}.csv"
-            write_csv(run, out / csv_files[run.name])
+            csv_files[slug] = f"{slug}.csv"
+            write_csv(run, out / csv_files[slug])
     if len(runs) > 1:
         figures[""] = plot_comparison(runs, out)
     report = out / "report.md"

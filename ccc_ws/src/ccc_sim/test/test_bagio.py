@@ -220,6 +220,24 @@ def test_garbled_message_is_reported_not_crashed_on(tmp_path: Path) -> None:
         list(reader.messages(["/stage/position"]))
 
 
+def test_corrupt_chunk_is_reported_not_crashed_on(tmp_path: Path) -> None:
+    write_bag(tmp_path / "run", 500).close()
+    garbled = bytearray((tmp_path / "run" / "run.mcap").read_bytes())
+    for offset in range(2000, 2400):  # inside the first chunk, past the schemas and channels
+        garbled[offset] ^= 0xFF
+    (tmp_path / "bad.mcap").write_bytes(garbled)
+    with pytest.raises(BagReadError) as caught:
+        with BagReader(tmp_path / "bad.mcap") as reader:
+            list(reader.messages(["/stage/position", "/ccc/path_description"]))
+    assert "\n" not in str(caught.value) and "record it again" in str(caught.value)
+
+
+def test_folder_with_only_an_unusable_metadata_file_says_so(tmp_path: Path) -> None:
+    write_bag(tmp_path / "run", 1).close()
+    (tmp_path / "run" / "run.mcap").unlink()
+    assert "unusable metadata.yaml and no .mcap/.db3" in one_line_error(tmp_path / "run")
+
+
 def test_writer_rejects_bad_arguments(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="chunk_size"):
         BagWriter(tmp_path / "a", chunk_size=0)

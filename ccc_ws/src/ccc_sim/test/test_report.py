@@ -233,6 +233,17 @@ def test_several_bags_are_compared_and_labelled_by_controller(synthetic_bag: Pat
     assert (tmp_path / "out" / "compare_bars.png").stat().st_size > 0
 
 
+def test_bags_with_the_same_folder_name_link_their_own_figures(tmp_path: Path) -> None:
+    write_synthetic_bag(tmp_path / "a" / "run")
+    write_synthetic_bag(tmp_path / "b" / "run", cross_coupling=False)
+    assert main([str(tmp_path / "a" / "run"), str(tmp_path / "b" / "run"), "--out", str(tmp_path / "out"),
+                 "--csv"]) == 0
+    report = (tmp_path / "out" / "report.md").read_text()
+    first, second = report.split("\nBag: ")[1:]
+    assert "(line_circle_pi_plus_ccc_xy.png)" in first and "(line_circle_pi_plus_ccc.csv)" in first
+    assert "(line_circle_pi_xy.png)" in second.split("## Comparison")[0] and "(line_circle_pi.csv)" in second
+
+
 def test_bags_that_cannot_be_scored_give_one_line_and_exit_1(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     no_positions = tmp_path / "no_positions"
