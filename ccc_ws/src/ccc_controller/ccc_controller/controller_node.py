@@ -12,6 +12,7 @@ has, so a run never depends on message timing; in real time the last command is 
 """
 from __future__ import annotations
 
+import sys
 import json
 from typing import Any, Mapping, Optional
 
@@ -191,9 +192,9 @@ class ControllerNode(Node):
         self._command_pub.publish(answer)
 
 
-def main(args: Optional[list[str]] = None) -> None:
-    ros_util.run(ControllerNode, args, spin=ros_util.spin_events)
+def main(args: Optional[list[str]] = None) -> int:
+    return ros_util.run(ControllerNode, args, spin=ros_util.spin_events, name="ccc_controller")
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

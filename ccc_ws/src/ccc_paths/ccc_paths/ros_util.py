@@ -6,10 +6,12 @@ in the ROS-free cores.
 """
 from __future__ import annotations
 
+import sys
 from typing import Any, Callable, Mapping, Optional, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -87,23 +89,32 @@ def install_validated_parameters(node: Node, names: Sequence[str], validate: Val
 
 
 def run(node_factory: Callable[[], Node], args: Optional[list[str]] = None,
-        spin: Optional[Callable[[Node], None]] = None) -> None:
-    """The Jazzy main pattern: init, spin until Ctrl-C or external shutdown, always clean up."""
+        spin: Optional[Callable[[Node], None]] = None, name: str = "node") -> int:
+    """The Jazzy main pattern: init, spin until Ctrl-C or external shutdown, always clean up.
+
+    Returns the process exit code: 1 when the node cannot start because of its parameters (the
+    reason in one line on stderr, no traceback), else 0.
+    """
     rclpy.init(args=args)
     node: Optional[Node] = None
     try:
-        node = node_factory()
+        try:
+            node = node_factory()
+        except (ValueError, ParameterException) as error:
+            print(f"{name}: {error}", file=sys.stderr)
+            return 1
         (spin or rclpy.spin)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
         if rclpy.ok():
             raise
-        # Ctrl-C invalidated the context while a callback was publishing: a clean stop, not an error.
+        # Ctrl-C/SIGTERM invalidated the context while a callback ran: a clean stop, not an error.
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return 0
 
 
 def spin_events(node: Node) -> None:

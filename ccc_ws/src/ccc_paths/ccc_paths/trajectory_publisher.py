@@ -11,6 +11,7 @@ start time is ``now + start_delay`` so the reference reaches the controller befo
 """
 from __future__ import annotations
 
+import sys
 import dataclasses
 import json
 import math
@@ -214,9 +215,9 @@ class TrajectoryPublisher(Node):
         self._setpoint_pub.publish(msg)
 
 
-def main(args: Optional[list[str]] = None) -> None:
-    ros_util.run(TrajectoryPublisher, args, spin=ros_util.spin_events)
+def main(args: Optional[list[str]] = None) -> int:
+    return ros_util.run(TrajectoryPublisher, args, spin=ros_util.spin_events, name="trajectory_publisher")
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

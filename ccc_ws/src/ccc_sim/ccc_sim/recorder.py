@@ -22,15 +22,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Optional
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
+from ccc_paths import ros_util
 from ccc_sim.bagio import CCC_TOPICS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD, MAX_CHUNK_SIZE, BagWriter
 
 NODE_NAME = "bag_recorder"
@@ -208,25 +206,7 @@ class BagRecorder(Node):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    rclpy.init(args=args)
-    node: Optional[BagRecorder] = None
-    try:
-        node = BagRecorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:
-        print(f"{NODE_NAME}: {error}", file=sys.stderr)
-        return 1
-    except Exception:
-        if rclpy.ok():
-            raise
-        # SIGINT/SIGTERM invalidated the context while a callback ran: a clean stop, the bag is closed below
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return ros_util.run(BagRecorder, args, name=NODE_NAME)
 
 
 if __name__ == "__main__":

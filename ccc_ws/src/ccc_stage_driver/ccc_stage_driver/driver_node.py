@@ -13,6 +13,7 @@ Modes (``mode``, read-only):
 """
 from __future__ import annotations
 
+import sys
 import math
 import time
 from collections import deque
@@ -265,9 +266,9 @@ class StageDriver(Node):
         self._diagnostics_pub.publish(array)
 
 
-def main(args: Optional[list[str]] = None) -> None:
-    ros_util.run(StageDriver, args, spin=ros_util.spin_events)
+def main(args: Optional[list[str]] = None) -> int:
+    return ros_util.run(StageDriver, args, spin=ros_util.spin_events, name="stage_driver")
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
