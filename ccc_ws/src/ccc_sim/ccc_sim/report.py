@@ -295,6 +295,16 @@ def _shade_segments(axes: Any, run: Run) -> None:
     axes.set_xlim(series.t[scored].min(), series.t[scored].max())
 
 
+def _finish_time_figure(figure: Any, axes: Any, run: "Run", ylabel: str, title: str, target: Path) -> None:
+    """Segment shading, labels, legend, save and close: what every time-series figure of a run shares."""
+    _shade_segments(axes, run)
+    axes.set(xlabel="t since path start (s)", ylabel=ylabel, title=title)
+    axes.legend(loc="upper right", fontsize=8)
+    figure.tight_layout()
+    figure.savefig(target, dpi=120)
+    _plot_module().close(figure)
+
+
 def plot_run(run: Run, out: Path, slug: str, magnification: Optional[float]) -> list[str]:
     """Figures 5/6 (XY with magnified error), 7/8 (contour error) and the axial errors of one run; file names."""
     plt = _plot_module()
@@ -330,23 +340,13 @@ def plot_run(run: Run, out: Path, slug: str, magnification: Optional[float]) -> 
     controller = np.abs(series.controller_eps_n[scored]) * NM
     if np.any(np.isfinite(controller)):
         axes.plot(t, controller, "C1-", lw=0.6, alpha=0.8, label="controller abs ε_n (/ccc/contour_error)")
-    _shade_segments(axes, run)
-    axes.set(xlabel="t since path start (s)", ylabel="contour error (nm)", title=f"{run.label}: contour error")
-    axes.legend(loc="upper right", fontsize=8)
-    figure.tight_layout()
-    figure.savefig(out / names[1], dpi=120)
-    plt.close(figure)
+    _finish_time_figure(figure, axes, run, "contour error (nm)", f"{run.label}: contour error", out / names[1])
 
     figure, axes = plt.subplots(figsize=(8.0, 3.6))
     axial = (reference - measured) * NM
     axes.plot(t, axial[:, 0], "C0-", lw=0.8, label="e_x = P_x - A_x")
     axes.plot(t, axial[:, 1], "C3-", lw=0.8, label="e_y = P_y - A_y")
-    _shade_segments(axes, run)
-    axes.set(xlabel="t since path start (s)", ylabel="axial error (nm)", title=f"{run.label}: axial errors")
-    axes.legend(loc="upper right", fontsize=8)
-    figure.tight_layout()
-    figure.savefig(out / names[2], dpi=120)
-    plt.close(figure)
+    _finish_time_figure(figure, axes, run, "axial error (nm)", f"{run.label}: axial errors", out / names[2])
     return names
 
 
