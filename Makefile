@@ -26,12 +26,12 @@ build: $(STAMP)
 
 # The main job: the paper's experiment on the simulated stage, through the real nodes.
 demo: build
-	$(ENV) && python -m ccc_sim.run_experiment --out $(OUT) --rate $(RATE)
+	$(ENV) && python -m ccc_bringup.demo --out $(OUT) --rate $(RATE)
 
 # The same experiment with the ROS-free core only (no ROS graph).
 offline: $(STAMP)
-	source $(VENV)/bin/activate && PYTHONPATH=$(WS)/src/ccc_paths:$(WS)/src/ccc_controller:$(WS)/src/ccc_sim \
-	  python -m ccc_sim.experiment --rate $(RATE)
+	source $(VENV)/bin/activate && PYTHONPATH=$(WS)/src/ccc_common:$(WS)/src/ccc_paths:$(WS)/src/ccc_controller:$(WS)/src/ccc_sim:$(WS)/src/ccc_tools \
+	  python -m ccc_tools.offline_experiment --rate $(RATE)
 
 test: build
 	$(ENV) && export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( RANDOM % 100 + 100 ))} && python -m pytest -q

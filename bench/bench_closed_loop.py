@@ -19,10 +19,10 @@ import numpy as np
 
 from ccc_controller.law import CrossCouplingController
 from ccc_controller.parameters import with_defaults
-from ccc_controller.validation import config_and_gains_from_parameters
-from ccc_sim.experiment import controller_parameters
+from ccc_controller.parameters import config_and_gains_from_parameters
+from ccc_tools.offline_experiment import controller_parameters
 from ccc_sim.model import PiezoStage, StageParams, default_stage_yaml
-from ccc_sim.tuning import gains_from_columns
+from ccc_tools.tuning import gains_from_columns
 
 RATE = 1000.0
 
@@ -66,7 +66,7 @@ def offline(processes: int) -> list[dict]:
 
 
 def realtime(rates: list[float], seconds: float) -> list[dict]:
-    from ccc_sim.harness import GraphClient, private_ros_env, start_suite, stop_all, wait_until
+    from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all, wait_until
     from diagnostic_msgs.msg import DiagnosticArray
 
     rows = []
@@ -103,10 +103,10 @@ def realtime(rates: list[float], seconds: float) -> list[dict]:
 
 
 def lockstep(seconds: float) -> dict:
-    from ccc_sim.harness import GraphClient, private_ros_env, start_suite, stop_all, wait_until
+    from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all, wait_until
     from geometry_msgs.msg import PointStamped
 
-    from ccc_paths.ros_util import STREAM
+    from ccc_common.qos import STREAM
 
     env = private_ros_env()
     client = GraphClient(env)

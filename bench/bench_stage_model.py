@@ -29,7 +29,8 @@ import numpy as np  # noqa: E402
 try:
     from ccc_sim import model
 except ImportError:  # run from a source checkout without the workspace sourced
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "ccc_ws" / "src" / "ccc_sim"))
+    for package in ("ccc_common", "ccc_sim"):
+        sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "ccc_ws" / "src" / package))
     from ccc_sim import model
 
 CONTROL_RATE_HZ = 1000.0

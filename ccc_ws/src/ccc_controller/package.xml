@@ -2,20 +2,22 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>ccc_controller</name>
-  <version>0.1.0</version>
-  <description>Cross-coupling contour controller (PI + cross-coupling, eq. 15 of Jywe et al. 2006): ROS-free core and node.</description>
+  <version>0.2.0</version>
+  <description>Cross-coupling contour controller: contour-error estimators, the discrete PI + cross-coupling law (eq. 15) and the controller node.</description>
   <maintainer email="ccc@example.org">ccc developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ccc_common</exec_depend>
+  <exec_depend>ccc_paths</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>ccc_paths</exec_depend>
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -6,19 +7,18 @@ package_name = 'ccc_controller'
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
-        ('share/' + package_name + '/launch', glob('launch/*.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='ccc developers',
     maintainer_email='ccc@example.org',
-    description='Cross-coupling contour controller (PI + cross-coupling, eq. 15 of Jywe et al. 2006): ROS-free core and node.',
+    description='Cross-coupling contour controller.',
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

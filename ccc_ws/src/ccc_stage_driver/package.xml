@@ -2,21 +2,21 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>ccc_stage_driver</name>
-  <version>0.1.0</version>
-  <description>Stage driver node: amplifier and capacitive-sensor I/O through a backend (the ccc_sim stage now), lockstep /clock, safety ramp, diagnostics.</description>
+  <version>0.2.0</version>
+  <description>Stage driver node: sampling, amplifier commands through the safety guard, diagnostics, lockstep clock; backends behind one boundary (the simulated stage today).</description>
   <maintainer email="ccc@example.org">ccc developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ccc_common</exec_depend>
+  <exec_depend>ccc_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>ccc_sim</exec_depend>
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

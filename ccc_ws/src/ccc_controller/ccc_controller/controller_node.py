@@ -25,30 +25,15 @@ from rclpy.time import Time
 from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from ccc_controller.contour import ESTIMATORS
+from ccc_common import qos, topics
+from ccc_common.node_main import run
+from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_controller.law import CrossCouplingController
-from ccc_controller.parameters import ANTI_WINDUP, FLOAT_PARAMETERS, PARAMETER_NAMES
-from ccc_controller.validation import config_and_gains_from_parameters, validate_controller_parameters
-from ccc_paths import ros_util
-from ccc_paths.reference import (NS_PER_S, Reference, ReferenceBuffer, decode_curvature, decode_heading,
-                                 sample_count, sample_times_ns)
+from ccc_controller.parameters import (LAW_PARAMETERS, LAW_TABLE, NODE_NAME, TABLE, config_and_gains_from_parameters,
+                                       validate_controller_parameters)
+from ccc_paths.reference import NS_PER_S, ReferenceBuffer, sample_count, sample_times_ns
+from ccc_paths.reference_codec import reference_from_message
 
-
-
-def reference_from_message(msg: MultiDOFJointTrajectory) -> Reference:
-    """Decode one ``/ccc/reference`` chunk (inverse of the trajectory publisher's encoding)."""
-    t0_ns = Time.from_msg(msg.header.stamp).nanoseconds
-    n = len(msg.points)
-    t_ns = np.empty(n, np.int64)
-    values = np.empty((n, 9))
-    for i, point in enumerate(msg.points):
-        tr, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
-        t_ns[i] = t0_ns + point.time_from_start.sec * NS_PER_S + point.time_from_start.nanosec
-        values[i] = (tr.translation.x, tr.translation.y, tr.rotation.z, tr.rotation.w,
-                     vel.linear.x, vel.linear.y, vel.angular.z, acc.linear.x, acc.linear.y)
-    velocity = values[:, 4:6]
-    return Reference(t_ns, values[:, 0:2], velocity, values[:, 7:9], decode_heading(values[:, 2:4]),
-                     decode_curvature(values[:, 6], velocity))
 
 
 def vector_message(stamp: Any, frame_id: str, x: float, y: float, z: float = 0.0) -> Vector3Stamped:
@@ -61,19 +46,12 @@ def vector_message(stamp: Any, frame_id: str, x: float, y: float, z: float = 0.0
 
 class ControllerNode(Node):
     def __init__(self) -> None:
-        super().__init__("ccc_controller")
-        for name, default, description, low, high in FLOAT_PARAMETERS:
-            ros_util.declare(self, name, default, description, low=low, high=high)
-        ros_util.declare(self, "cross_coupling", True, "true: PI + cross-coupling (eq. 15); false: PI alone")
-        ros_util.declare(self, "estimator", "linear", "contour-error estimator", choices=ESTIMATORS)
-        ros_util.declare(self, "anti_windup", "back_calculation", "integrator anti-windup", choices=ANTI_WINDUP)
-        self.control_rate = ros_util.declare(self, "control_rate", 1000.0,
-                                             "sample rate of /stage/position (Hz); sets the law's dt", low=100.0,
-                                             high=50000.0, read_only=True)
-        self.frame_id = ros_util.declare(self, "frame_id", "stage", "frame of the published error vectors",
-                                         read_only=True)
+        super().__init__(NODE_NAME)
+        declared = declare_table(self, TABLE)
+        self.control_rate = declared["control_rate"]
+        self.frame_id = declared["frame_id"]
         self.lockstep = bool(self.get_parameter("use_sim_time").value)
-        values = ros_util.parameter_values(self, PARAMETER_NAMES)
+        values = parameter_values(self, LAW_PARAMETERS)
         dt = 1.0 / self.control_rate
         # checked against dt too (tracking_time_constant >= dt): a change that passed without it would be
         # accepted by ros2 param set and then make config_and_gains_from_parameters raise in the post-set callback
@@ -82,9 +60,8 @@ class ControllerNode(Node):
             raise ValueError(f"invalid ccc_controller parameters: {reason}")
         config, gains = config_and_gains_from_parameters(values, dt)
         self.law = CrossCouplingController(config, gains)
-        ros_util.install_validated_parameters(self, PARAMETER_NAMES,
-                                              lambda merged: validate_controller_parameters(merged, dt),
-                                              self._apply_parameters)
+        install_validated_parameters(self, LAW_TABLE, lambda merged: validate_controller_parameters(merged, dt),
+                                     self._apply_parameters)
 
         self.reference = ReferenceBuffer()
         self._pending: Optional[PointStamped] = None
@@ -92,15 +69,15 @@ class ControllerNode(Node):
         self._hold_command = np.asarray(config.u_initial, dtype=float).reshape(2)
         self.counts = {"samples": 0, "rejected_samples": 0, "held_no_reference": 0}
 
-        self._command_pub = self.create_publisher(Vector3Stamped, "/stage/command", ros_util.STREAM)
-        self._tracking_pub = self.create_publisher(Vector3Stamped, "/ccc/tracking_error", ros_util.STREAM)
-        self._contour_pub = self.create_publisher(Vector3Stamped, "/ccc/contour_error", ros_util.STREAM)
-        self._config_pub = self.create_publisher(String, "/ccc/controller_config", ros_util.LATCHED)
-        self.create_subscription(MultiDOFJointTrajectory, "/ccc/reference", self._on_reference, ros_util.REFERENCE)
-        self.create_subscription(String, "/ccc/path_description", self._on_description, ros_util.LATCHED)
-        self.create_subscription(PointStamped, "/stage/position", self._on_position,
-                                 ros_util.STREAM if self.lockstep else ros_util.LATEST)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._command_pub = self.create_publisher(Vector3Stamped, topics.COMMAND, qos.STREAM)
+        self._tracking_pub = self.create_publisher(Vector3Stamped, topics.TRACKING_ERROR, qos.STREAM)
+        self._contour_pub = self.create_publisher(Vector3Stamped, topics.CONTOUR_ERROR, qos.STREAM)
+        self._config_pub = self.create_publisher(String, topics.CONTROLLER_CONFIG, qos.LATCHED)
+        self.create_subscription(MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference, qos.REFERENCE)
+        self.create_subscription(String, topics.PATH_DESCRIPTION, self._on_description, qos.LATCHED)
+        self.create_subscription(PointStamped, topics.POSITION, self._on_position,
+                                 qos.STREAM if self.lockstep else qos.LATEST)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_config(values)
 
@@ -110,7 +87,7 @@ class ControllerNode(Node):
         self.law.set_config(config)
         self.law.set_gains(gains)
         self._publish_config(values)
-        self.get_logger().info("parameters applied: " + ", ".join(f"{k}={values[k]}" for k in PARAMETER_NAMES))
+        self.get_logger().info("parameters applied: " + ", ".join(f"{k}={values[k]}" for k in LAW_PARAMETERS))
 
     def _publish_config(self, values: Mapping[str, Any]) -> None:
         document = dict(values, control_rate=self.control_rate, stamp_ns=self.get_clock().now().nanoseconds)
@@ -193,7 +170,7 @@ class ControllerNode(Node):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    return ros_util.run(ControllerNode, args, spin=ros_util.spin_events, name="ccc_controller")
+    return run(ControllerNode, args, name=NODE_NAME)
 
 
 if __name__ == "__main__":

@@ -28,14 +28,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from numbers import Real
-from typing import Final, Literal
+from typing import Final, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ccc_common.amplifier import DEFAULT_COMMAND_MAX_V, DEFAULT_COMMAND_MIN_V
 from ccc_controller.contour import ESTIMATORS, ContourError, along_normal, check_unit_tangent, signed_contour_error
 from ccc_controller.validation import (
-    ANTI_WINDUP_MODES,
     validate_feedforward,
     validate_gains,
     validate_limits,
@@ -44,7 +44,9 @@ from ccc_controller.validation import (
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-AntiWindup = Literal["none", "conditional", "back_calculation"]
+AntiWindup = Literal["none", "conditional_integration", "back_calculation"]
+#: control_toolbox's names for the anti-windup strategies.
+ANTI_WINDUP_MODES: Final[tuple[str, ...]] = get_args(AntiWindup)
 
 DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES: Final[float] = 5.0
 """Default back-calculation time constant ``Tt = 5 dt``.
@@ -101,8 +103,8 @@ class ControllerConfig:
 
     ``dt`` s (> 0): sample period, fixed for a run. ``cross_coupling``: False drops the ``kd`` and ``kci``
     terms (PI alone). ``estimator``: one of ``contour.ESTIMATORS``. ``u_min``, ``u_max`` V: command limits inside
-    the amplifier input range (``validation.AMPLIFIER_INPUT_*``). ``anti_windup``: ``"none"``,
-    ``"conditional"`` (no integration while saturated and the integral would push further out) or
+    the amplifier input range (``ccc_common.amplifier``). ``anti_windup``: ``"none"``,
+    ``"conditional_integration"`` (no integration while saturated and the integral would push further out) or
     ``"back_calculation"`` (Astrom & Hagglund, time constant ``tracking_time_constant`` s, default
     ``DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES * dt``). ``ff_velocity_gain`` V/(m/s) and
     ``ff_position_gain`` V/m: ``u_ff = ff_position_gain * P + ff_velocity_gain * dP/dt``.
@@ -115,8 +117,8 @@ class ControllerConfig:
     dt: float
     cross_coupling: bool = True
     estimator: str = "linear"
-    u_min: ArrayLike = (0.0, 0.0)
-    u_max: ArrayLike = (10.0, 10.0)
+    u_min: ArrayLike = (DEFAULT_COMMAND_MIN_V, DEFAULT_COMMAND_MIN_V)
+    u_max: ArrayLike = (DEFAULT_COMMAND_MAX_V, DEFAULT_COMMAND_MAX_V)
     anti_windup: AntiWindup = "back_calculation"
     tracking_time_constant: float | None = None
     ff_velocity_gain: ArrayLike = (0.0, 0.0)
@@ -445,7 +447,7 @@ class CrossCouplingController:
         # > 0 above u_max, < 0 below u_min, exactly 0 inside the limits.
         excess = unsaturated - command
 
-        if config.anti_windup == "conditional":
+        if config.anti_windup == "conditional_integration":
             winding = (increment * excess) > 0.0
             if winding.any():
                 integrator = np.where(winding, integrator_before, integrator)

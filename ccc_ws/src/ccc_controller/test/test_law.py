@@ -118,7 +118,7 @@ def test_integral_action_removes_a_constant_offset_that_p_alone_leaves() -> None
     assert residual["PI"] < 1e-3 * NM
 
 
-@pytest.mark.parametrize("anti_windup", ["none", "conditional", "back_calculation"])
+@pytest.mark.parametrize("anti_windup", ["none", "conditional_integration", "back_calculation"])
 def test_commands_never_leave_the_limits_and_saturated_flags_say_where(anti_windup: str) -> None:
     rng = np.random.default_rng(7)
     config = ControllerConfig(dt=DT, u_min=(0.5, -1.0), u_max=(8.0, 9.5), anti_windup=anti_windup, u_initial=(1.0, 1.0))
@@ -164,7 +164,7 @@ def test_anti_windup_recovers_from_a_long_saturation_five_times_faster_than_none
     # measured: none 220 samples (162 of them still at 10 V, integrator 177 V);
     # conditional 46, back-calculation 44 samples, never saturated after the return
     assert settle_none >= 200 and stuck_none >= 150 and integrator_none > 100.0
-    for anti_windup in ("conditional", "back_calculation"):
+    for anti_windup in ("conditional_integration", "back_calculation"):
         settle, stuck, integrator = _recovery_after_long_saturation(anti_windup)
         assert settle <= 0.25 * settle_none, anti_windup
         assert stuck == 0, anti_windup
@@ -188,7 +188,7 @@ def test_back_calculation_holds_the_excess_at_tt_times_the_integral_increment_ra
 
 
 def test_conditional_integration_stops_only_while_pushing_further_into_saturation() -> None:
-    config = ControllerConfig(dt=DT, anti_windup="conditional", u_initial=(9.9, 9.9))
+    config = ControllerConfig(dt=DT, anti_windup="conditional_integration", u_initial=(9.9, 9.9))
     gains = _gains(loop_gain=0.5, integral_time=10e-3, coupling_gain=1.0)
     controller = CrossCouplingController(config, gains)
     reference = np.array([50e-6, 50e-6])
@@ -208,7 +208,7 @@ def test_conditional_integration_stops_only_while_pushing_further_into_saturatio
 def test_conditional_integration_treats_the_kci_increment_like_the_ki_increment() -> None:
     # ki = 0, so the whole increment is kci dt eps; 45 deg tangent, e = (20, 10) um: eps = (+5, -5) um,
     # kp e puts both axes above u_max; x's increment pushes further out (held), y's pulls back (integrated)
-    config = ControllerConfig(dt=DT, anti_windup="conditional", u_initial=(9.9, 9.9))
+    config = ControllerConfig(dt=DT, anti_windup="conditional_integration", u_initial=(9.9, 9.9))
     kp = 0.5 / STAGE_GAIN
     gains = Gains(kp=(kp, kp), ki=(0.0, 0.0), kd=(0.0, 0.0), kci=(25.0 / STAGE_GAIN,) * 2)
     controller = CrossCouplingController(config, gains)
@@ -267,7 +267,7 @@ def _previous_law_commands(config: ControllerConfig, gains: Gains, stage: FirstO
         increment = (gains.ki * config.dt) * error
         unsaturated = terms + (integrator + increment)
         command = np.clip(unsaturated, config.u_min, config.u_max)
-        if config.anti_windup == "conditional":
+        if config.anti_windup == "conditional_integration":
             winding = increment * (unsaturated - command) > 0.0
             integrator = np.where(winding, integrator, integrator + increment)
             command = np.clip(terms + integrator, config.u_min, config.u_max)
@@ -280,7 +280,7 @@ def _previous_law_commands(config: ControllerConfig, gains: Gains, stage: FirstO
     return np.array(commands)
 
 
-@pytest.mark.parametrize("anti_windup", ["none", "conditional", "back_calculation"])
+@pytest.mark.parametrize("anti_windup", ["none", "conditional_integration", "back_calculation"])
 def test_kci_zero_reproduces_the_previous_law_bit_for_bit(anti_windup: str) -> None:
     # u_min = 4.15 V clips the low side of the circle (4.10..4.23 V on each axis), so the
     # anti-windup branch is part of the comparison

@@ -6,18 +6,17 @@ import numpy as np
 import pytest
 
 from ccc_controller.law import ControllerConfig, Gains
-from ccc_controller.parameters import DEFAULTS, FLOAT_PARAMETERS, GAIN_LIMIT, PARAMETER_NAMES
-from ccc_controller.validation import (
-    AMPLIFIER_GAIN_V_PER_V,
-    AMPLIFIER_INPUT_MAX_V,
-    AMPLIFIER_INPUT_MIN_V,
-    CONTROLLER_PARAMETERS,
+from ccc_common.amplifier import AMPLIFIER_GAIN_V_PER_V, AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V
+from ccc_common.parameter_table import by_name, defaults
+from ccc_controller.parameters import (
+    GAIN_LIMIT,
+    LAW_PARAMETERS,
+    TABLE,
     config_and_gains_from_parameters,
     parameters_from_config_and_gains,
     validate_controller_parameters,
-    validate_gains,
-    validate_limits,
 )
+from ccc_controller.validation import validate_gains, validate_limits
 
 DT = 1e-3
 
@@ -34,7 +33,7 @@ def _parameters(**changes: object) -> dict[str, object]:
         "kci_y": 4.5e6,
         "cross_coupling": True,
         "estimator": "circle",
-        "anti_windup": "conditional",
+        "anti_windup": "conditional_integration",
         "tracking_time_constant": 4e-3,
         "u_min_x": 0.0,
         "u_min_y": 0.5,
@@ -121,7 +120,7 @@ def test_missing_parameters_are_named() -> None:
     parameters = _parameters()
     del parameters["kd_y"], parameters["anti_windup"]
     assert "missing controller parameters ['kd_y', 'anti_windup']" in validate_controller_parameters(parameters)
-    # kci is required like every other name (the node and parameters.DEFAULTS always provide it)
+    # kci is required like every other name (the node and the parameter table always provide it)
     parameters = _parameters()
     del parameters["kci_x"]
     assert "missing controller parameters ['kci_x']" in validate_controller_parameters(parameters)
@@ -135,7 +134,7 @@ def test_the_tracking_time_constant_is_checked_against_dt_when_given() -> None:
 def test_parameters_build_the_config_and_gains_and_round_trip() -> None:
     config, gains = config_and_gains_from_parameters(_parameters(), DT)
     assert isinstance(config, ControllerConfig) and isinstance(gains, Gains)
-    assert config.dt == DT and config.estimator == "circle" and config.anti_windup == "conditional"
+    assert config.dt == DT and config.estimator == "circle" and config.anti_windup == "conditional_integration"
     np.testing.assert_array_equal(gains.kd, [1.5e5, 1.6e5])
     np.testing.assert_array_equal(gains.kci, [4.0e6, 4.5e6])
     np.testing.assert_array_equal(config.u_min, [0.0, 0.5])
@@ -143,7 +142,7 @@ def test_parameters_build_the_config_and_gains_and_round_trip() -> None:
     # u_initial: 0 V (amplifier off) moved into the limits
     np.testing.assert_array_equal(config.u_initial, [0.0, 0.5])
     flat = parameters_from_config_and_gains(config, gains)
-    assert list(flat) == list(CONTROLLER_PARAMETERS)
+    assert list(flat) == list(LAW_PARAMETERS)
     assert flat == _parameters()
 
 
@@ -157,10 +156,10 @@ def test_defaults_flatten_to_valid_parameters() -> None:
 
 
 def test_the_node_parameter_table_declares_every_controller_parameter() -> None:
-    assert set(CONTROLLER_PARAMETERS) <= set(PARAMETER_NAMES)
-    assert validate_controller_parameters(DEFAULTS, dt=DT) is None
-    kci = {name: (default, low, high) for name, default, _, low, high in FLOAT_PARAMETERS if name.startswith("kci")}
-    assert kci == {"kci_x": (0.0, 0.0, GAIN_LIMIT), "kci_y": (0.0, 0.0, GAIN_LIMIT)}
+    assert set(LAW_PARAMETERS) <= set(by_name(TABLE))
+    assert validate_controller_parameters(defaults(TABLE), dt=DT) is None
+    kci = {spec.name: (spec.default, spec.low, spec.high) for spec in TABLE if spec.name.startswith("kci")}
+    assert kci == {"kci_x": (5.0e6, 0.0, GAIN_LIMIT), "kci_y": (5.0e6, 0.0, GAIN_LIMIT)}
 
 
 def test_building_from_rejected_parameters_raises_the_reason() -> None:

@@ -292,7 +292,7 @@ class PathSample:
 _KIND_LINE, _KIND_ARC, _KIND_DWELL = 0, 1, 2
 
 
-class Path:
+class ContourPath:
     """A continuous sequence of segments started at absolute time t0 (s).
 
     Segment i runs over [segment_times[i], segment_times[i + 1]); the final instant belongs to the
@@ -303,7 +303,7 @@ class Path:
     def __init__(self, segments: Sequence[Segment], t0: float = 0.0) -> None:
         segments = tuple(segments)
         if not segments:
-            raise ValueError("a Path needs at least one segment")
+            raise ValueError("a ContourPath needs at least one segment")
         for index, segment in enumerate(segments):
             if not isinstance(segment, _SEGMENT_TYPES):
                 raise ValueError(
@@ -320,7 +320,7 @@ class Path:
                     f"within {CONTINUITY_TOLERANCE * 1e9:g} nm"
                 )
         if not any(not isinstance(segment, DwellSegment) for segment in segments):
-            raise ValueError("a Path needs at least one line or arc segment: a dwell borrows its tangent from one")
+            raise ValueError("a ContourPath needs at least one line or arc segment: a dwell borrows its tangent from one")
         self._segments: tuple[Segment, ...] = segments
         self._t0 = finite_number(t0, "t0 (s)")
         durations = np.array([segment.duration for segment in segments])
@@ -493,9 +493,9 @@ class Path:
             np.minimum(best, _distance_to_segment(array, segment), out=best)
         return best
 
-    def with_start_time(self, t0: float) -> Path:
+    def with_start_time(self, t0: float) -> ContourPath:
         """The same segments started at absolute time t0 (s)."""
-        return Path(self._segments, t0)
+        return ContourPath(self._segments, t0)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable description: {"format": "ccc_path/1", "t0", "segments": [...]}.
@@ -507,7 +507,7 @@ class Path:
         return {"format": PATH_FORMAT, "t0": self._t0, "segments": [_segment_to_dict(s) for s in self._segments]}
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> Path:
+    def from_dict(cls, data: Mapping[str, Any]) -> ContourPath:
         """Inverse of to_dict (exact round trip); raises ValueError naming the wrong field and segment.
 
         Top-level keys other than format, t0 and segments are metadata (e.g. what the trajectory
@@ -527,7 +527,7 @@ class Path:
         return cls(segments, t0)
 
     def __eq__(self, other: object) -> bool:
-        if not isinstance(other, Path):
+        if not isinstance(other, ContourPath):
             return NotImplemented
         return self._t0 == other._t0 and self._segments == other._segments
 
@@ -535,7 +535,7 @@ class Path:
         return hash((self._t0, self._segments))
 
     def __repr__(self) -> str:
-        return f"Path(segments={list(self._segments)!r}, t0={self._t0!r})"
+        return f"ContourPath(segments={list(self._segments)!r}, t0={self._t0!r})"
 
 
 def _distance_to_segment(points: FloatArray, segment: Segment) -> FloatArray:

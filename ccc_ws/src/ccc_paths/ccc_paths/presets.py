@@ -19,7 +19,7 @@ from ccc_paths.path import (
     ArcSegment,
     DwellSegment,
     LineSegment,
-    Path,
+    ContourPath,
     Point,
     Profile,
     finite_number,
@@ -171,7 +171,7 @@ def _line_and_circle(name: str, params: PresetParams) -> tuple[LineSegment, ArcS
     return line, circle
 
 
-def build_preset(name: str, params: PresetParams = PresetParams(), t0: float = 0.0) -> Path:
+def build_preset(name: str, params: PresetParams = PresetParams(), t0: float = 0.0) -> ContourPath:
     """The preset path `name` (one of PRESETS) started at absolute time t0 (s).
 
     Segments: approach (smooth line rest -> line start, approach_duration), settle (dwell at the line
@@ -200,4 +200,4 @@ def build_preset(name: str, params: PresetParams = PresetParams(), t0: float = 0
         ramp_fraction=params.ramp_fraction,
     )
     settle = DwellSegment(point=line.start, duration=params.settle_duration, label="settle")
-    return Path([approach, settle, line, circle], t0)
+    return ContourPath([approach, settle, line, circle], t0)

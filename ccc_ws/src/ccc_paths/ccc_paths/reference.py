@@ -17,9 +17,8 @@ from typing import Optional
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ccc_paths.path import Path
-
-NS_PER_S = 1_000_000_000
+from ccc_common.stamps import NS_PER_S
+from ccc_paths.path import ContourPath
 
 
 def sample_times_ns(t0_ns: int, sample_rate_hz: float, count: int) -> NDArray[np.int64]:
@@ -86,7 +85,7 @@ class Reference:
                          self.tangent[s], self.curvature[s])
 
 
-def reference_from_path(path: Path, t_ns: ArrayLike) -> Reference:
+def reference_from_path(path: ContourPath, t_ns: ArrayLike) -> Reference:
     """Sample ``path`` at absolute times ``t_ns`` (ns) through the wire encoding of ``/ccc/reference``."""
     times_ns = np.asarray(t_ns, dtype=np.int64)
     sample = path.sample(times_ns / NS_PER_S)

@@ -11,7 +11,7 @@ from ccc_paths.path import (
     ArcSegment,
     DwellSegment,
     LineSegment,
-    Path,
+    ContourPath,
     profile_progress,
 )
 from ccc_paths.presets import build_preset
@@ -20,7 +20,7 @@ BIAS = np.array([25e-6, 25e-6])
 RADIUS = 400e-9
 
 
-def mixed_path(profile: str, t0: float = 0.5) -> Path:
+def mixed_path(profile: str, t0: float = 0.5) -> ContourPath:
     """approach-like line, dwell, line, partial arc, full circles, dwell: every segment kind and boundary."""
     start = tuple(BIAS - [300e-9, 100e-9])
     corner = tuple(BIAS)
@@ -28,7 +28,7 @@ def mixed_path(profile: str, t0: float = 0.5) -> Path:
                      sweep=math.pi / 2, duration=0.7, label="arc", profile=profile)
     circles = ArcSegment(center=tuple(BIAS + [0.0, RADIUS]), radius=RADIUS, start_angle=0.0,
                          sweep=-3 * 2 * math.pi, duration=3.0, label="circle", profile=profile)
-    return Path(
+    return ContourPath(
         [
             LineSegment(start, corner, 1.5, "line", profile=profile),
             DwellSegment(corner, 0.4, "hold"),
@@ -40,7 +40,7 @@ def mixed_path(profile: str, t0: float = 0.5) -> Path:
     )
 
 
-def interior_times(path: Path, count: int, margin: float) -> np.ndarray:
+def interior_times(path: ContourPath, count: int, margin: float) -> np.ndarray:
     """Times at least `margin` s away from every segment boundary (derivatives jump there)."""
     boundaries = path.segment_times
     times = np.linspace(boundaries[0], boundaries[-1], count)
@@ -62,7 +62,7 @@ def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     return result
 
 
-def dense_vertices(path: Path, labels: tuple[str, ...], count: int) -> np.ndarray:
+def dense_vertices(path: ContourPath, labels: tuple[str, ...], count: int) -> np.ndarray:
     times = [np.linspace(a, b, count) for a, b, label in
              zip(path.segment_times[:-1], path.segment_times[1:], path.labels) if label in labels]
     return path.sample(np.concatenate(times)).position
@@ -106,7 +106,7 @@ def test_smooth_profile_rejects_bad_ramp() -> None:
 
 def test_line_positions_match_closed_form() -> None:
     start, end = (1e-6, 2e-6), (1.3e-6, 1.6e-6)
-    path = Path([LineSegment(start, end, 2.0, "line")], t0=10.0)
+    path = ContourPath([LineSegment(start, end, 2.0, "line")], t0=10.0)
     times = np.linspace(10.0, 12.0, 1001)
     sample = path.sample(times)
     expected = np.array(start) + np.outer((times - 10.0) / 2.0, np.subtract(end, start))
@@ -120,7 +120,7 @@ def test_line_positions_match_closed_form() -> None:
 @pytest.mark.parametrize("sweep", [8 * math.pi, -1.3])
 def test_arc_positions_and_curvature_match_closed_form(sweep: float) -> None:
     centre, start_angle = (25e-6, 25e-6), 0.7
-    path = Path([ArcSegment(centre, RADIUS, start_angle, sweep, 4.0, "circle")])
+    path = ContourPath([ArcSegment(centre, RADIUS, start_angle, sweep, 4.0, "circle")])
     times = np.linspace(0.0, 4.0, 2001)
     angle = start_angle + sweep * times / 4.0
     sample = path.sample(times)
@@ -179,7 +179,7 @@ def test_smooth_profile_has_no_velocity_step_and_constant_one_does() -> None:
 
 def test_circle_returns_to_its_start_after_each_turn() -> None:
     centre = (25e-6, 25e-6)
-    path = Path([ArcSegment(centre, RADIUS, math.pi / 4, 4 * 2 * math.pi, 4.0, "circle")], t0=3.0)
+    path = ContourPath([ArcSegment(centre, RADIUS, math.pi / 4, 4 * 2 * math.pi, 4.0, "circle")], t0=3.0)
     start = np.array(path.segments[0].start_point)
     positions = path.sample(3.0 + np.arange(5.0)).position
     assert np.max(np.abs(positions - start)) < 1e-17
@@ -234,8 +234,8 @@ def test_continuity_check_names_segment_and_gap() -> None:
     first = LineSegment((0.0, 0.0), (1e-6, 0.0), 1.0, "a")
     second = LineSegment((1e-6 + 2e-9, 0.0), (2e-6, 0.0), 1.0, "b")
     with pytest.raises(ValueError, match=r"segment 1 \('b'\) starts 2 nm away"):
-        Path([first, second])
-    Path([first, LineSegment((1e-6 + 5e-13, 0.0), (2e-6, 0.0), 1.0, "b")])  # within 1e-12 m
+        ContourPath([first, second])
+    ContourPath([first, LineSegment((1e-6 + 5e-13, 0.0), (2e-6, 0.0), 1.0, "b")])  # within 1e-12 m
 
 
 @pytest.mark.parametrize(
@@ -252,8 +252,8 @@ def test_continuity_check_names_segment_and_gap() -> None:
         (lambda: ArcSegment((0.0, 0.0), 1e-6, 0.0, 0.0, 1.0, "a"), "sweep"),
         (lambda: ArcSegment((0.0, 0.0), 1e-6, math.inf, 1.0, 1.0, "a"), "start_angle.*finite"),
         (lambda: DwellSegment((0.0, 0.0), 0.0, "d"), "duration.*> 0"),
-        (lambda: Path([]), "at least one segment"),
-        (lambda: Path([DwellSegment((0.0, 0.0), 1.0, "d")]), "line or arc"),
+        (lambda: ContourPath([]), "at least one segment"),
+        (lambda: ContourPath([DwellSegment((0.0, 0.0), 1.0, "d")]), "line or arc"),
     ],
 )
 def test_bad_segments_are_rejected(make, message: str) -> None:
@@ -268,7 +268,7 @@ RNG_SEED = 20060718
 
 def test_distance_to_lines_is_exact() -> None:
     rng = np.random.default_rng(RNG_SEED)
-    path = Path([
+    path = ContourPath([
         LineSegment((25e-6, 25e-6), (25.3e-6, 25.2e-6), 1.0, "line"),
         LineSegment((25.3e-6, 25.2e-6), (25.3e-6, 24.9e-6), 1.0, "down"),
     ])
@@ -283,7 +283,7 @@ def test_distance_to_lines_is_exact() -> None:
 def test_distance_to_full_circles_is_exact() -> None:
     rng = np.random.default_rng(RNG_SEED + 1)
     centre = np.array([25e-6, 25e-6])
-    path = Path([ArcSegment(tuple(centre), RADIUS, 0.3, -4 * 2 * math.pi, 4.0, "circle")])
+    path = ContourPath([ArcSegment(tuple(centre), RADIUS, 0.3, -4 * 2 * math.pi, 4.0, "circle")])
     points = np.vstack([centre + rng.uniform(-700e-9, 700e-9, (300, 2)), centre])
     exact = path.distance(points)
     # One turn is the whole geometry; 40001 chords leave a sagitta of R (2 pi / 40000)^2 / 8 = 1.2e-15 m.
@@ -296,7 +296,7 @@ def test_distance_to_full_circles_is_exact() -> None:
 def test_distance_to_partial_arcs_is_exact(start_angle: float, sweep: float) -> None:
     rng = np.random.default_rng(RNG_SEED + 2)
     centre = np.array([25e-6, 25e-6])
-    path = Path([ArcSegment(tuple(centre), RADIUS, start_angle, sweep, 1.0, "arc")])
+    path = ContourPath([ArcSegment(tuple(centre), RADIUS, start_angle, sweep, 1.0, "arc")])
     # Points all around, including behind the endpoints and near the centre, where the nearest point
     # switches between the radial projection and an endpoint.
     points = np.vstack([centre + rng.uniform(-800e-9, 800e-9, (300, 2)), centre + rng.normal(0, 20e-9, (20, 2))])
@@ -345,14 +345,14 @@ def test_to_dict_from_dict_round_trip_through_json_is_exact() -> None:
         data = json.loads(json.dumps(path.to_dict()))
         assert data["format"] == "ccc_path/1"
         assert [segment["kind"] for segment in data["segments"]] == ["line", "dwell", "arc", "arc", "dwell"]
-        rebuilt = Path.from_dict(data)
+        rebuilt = ContourPath.from_dict(data)
         assert rebuilt == path
         times = np.linspace(0.0, 7.0, 501)
         np.testing.assert_array_equal(rebuilt.sample(times).position, path.sample(times).position)
     preset = build_preset("tangent_circle", t0=12.25)
-    assert Path.from_dict(json.loads(json.dumps(preset.to_dict()))) == preset
+    assert ContourPath.from_dict(json.loads(json.dumps(preset.to_dict()))) == preset
     with_metadata = {**preset.to_dict(), "t0_ns": 12_250_000_000, "preset": "tangent_circle"}
-    assert Path.from_dict(with_metadata) == preset
+    assert ContourPath.from_dict(with_metadata) == preset
 
 
 def _with(data: dict, index: int, **changes) -> dict:
@@ -386,4 +386,4 @@ def _with(data: dict, index: int, **changes) -> dict:
 def test_malformed_dicts_are_rejected(mutate, message: str) -> None:
     data = mixed_path("constant").to_dict()
     with pytest.raises(ValueError, match=message):
-        Path.from_dict(mutate(data))
+        ContourPath.from_dict(mutate(data))

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from ccc_paths.path import ArcSegment, DwellSegment, LineSegment, Path
+from ccc_paths.path import ArcSegment, DwellSegment, LineSegment, ContourPath
 from ccc_paths.presets import PRESETS, PresetParams, build_preset, preset_params_from_dict
 
 DELTA_T = 1e-9  # s, to sample just either side of a segment boundary
@@ -16,7 +16,7 @@ def unit_angle_between(first: np.ndarray, second: np.ndarray) -> float:
     return math.atan2(first[0] * second[1] - first[1] * second[0], float(first @ second))
 
 
-def corner_angle(path: Path) -> float:
+def corner_angle(path: ContourPath) -> float:
     """Signed turn (rad) of the direction of travel from the line (constant tangent) into the circle at
     its entry instant (the boundary time belongs to the circle)."""
     entry = path.segment_times[3]

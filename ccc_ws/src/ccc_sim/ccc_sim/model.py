@@ -20,7 +20,6 @@ import functools
 import math
 import os
 import pathlib
-import sys
 from collections.abc import Mapping
 from typing import Any
 
@@ -28,38 +27,24 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
+from ccc_common.amplifier import AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V
+from ccc_common.config import config_file
+
 FloatArray = npt.NDArray[np.float64]
 
-_PACKAGE_NAME = "ccc_sim"
-_SOURCE_STAGE_YAML = pathlib.Path(__file__).resolve().parent.parent / "config" / "stage.yaml"
-_SHARE_STAGE_YAML = pathlib.Path("share") / _PACKAGE_NAME / "config" / "stage.yaml"
 
 
 def default_stage_yaml() -> pathlib.Path:
-    """Path of the shipped ``config/stage.yaml``.
-
-    Looks first beside the source package (``ccc_ws/src/ccc_sim/config/stage.yaml``, also what a
-    ``--symlink-install`` resolves to), then in ``<prefix>/share/ccc_sim/config/stage.yaml`` for
-    every prefix on ``AMENT_PREFIX_PATH`` and finally ``sys.prefix`` (an installed package).
-    """
-    if _SOURCE_STAGE_YAML.is_file():
-        return _SOURCE_STAGE_YAML
-    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    prefixes.append(sys.prefix)
-    for prefix in prefixes:
-        candidate = pathlib.Path(prefix) / _SHARE_STAGE_YAML
-        if candidate.is_file():
-            return candidate
-    searched = [str(_SOURCE_STAGE_YAML)] + [str(pathlib.Path(p) / _SHARE_STAGE_YAML) for p in prefixes]
-    raise FileNotFoundError(
-        "stage.yaml not found; searched " + ", ".join(searched)
-        + ". Build/install ccc_sim or pass a file to StageParams.from_yaml()."
-    )
+    """Path of the shipped ``config/stage.yaml`` (found by :func:`ccc_common.config.config_file`)."""
+    return config_file("ccc_sim", "stage.yaml")
 
 
 # --------------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------------
+
+#: The amplifier's input range is a fact of ccc_common.amplifier; a stage file may override it (another amplifier).
+_AMPLIFIER_INPUT_DEFAULTS = {"amplifier_input_min_v": AMPLIFIER_INPUT_MIN_V, "amplifier_input_max_v": AMPLIFIER_INPUT_MAX_V}
 
 _INT_FIELDS = frozenset({"dac_bits", "adc_bits", "hysteresis_operators"})
 
@@ -178,6 +163,7 @@ class StageParams:
         unknown = sorted(set(values) - set(names))
         if unknown:
             raise ValueError(f"unknown stage parameter(s) {unknown}; valid names: {names}")
+        values = {**_AMPLIFIER_INPUT_DEFAULTS, **values}
         missing = [name for name in names if name not in values]
         if missing:
             raise ValueError(f"missing stage parameter(s) {missing}; start from StageParams.default().to_dict()")

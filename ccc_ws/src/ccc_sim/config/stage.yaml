@@ -8,9 +8,8 @@ dac_min_v: -10.0
 dac_max_v: 10.0
 
 # Amplifier SVR 1000-3 (paper section 4, 1000 V supply).
-# Input range -2..10 V so the output reaches the stack's -200..+1000 V limits (gain 100).
-amplifier_input_min_v: -2.0
-amplifier_input_max_v: 10.0
+# Input range -2..10 V so the output reaches the stack's -200..+1000 V limits (gain 100): taken from
+# ccc_common.amplifier unless amplifier_input_min_v / amplifier_input_max_v are given here.
 amplifier_gain: 100.0
 # First-order small-signal bandwidth with the stack as load. Choice: 3 kHz (tau = 53 us), i.e. an
 # output resistance of ~18 ohm into ~3 uF; well above the 400 Hz flexure resonance.

@@ -15,6 +15,7 @@ import pytest
 import scipy.linalg
 import yaml
 
+from ccc_common.amplifier import AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V
 from ccc_sim import model
 from ccc_sim.model import (
     PiezoStage,
@@ -425,7 +426,10 @@ def test_yaml_round_trip(params: StageParams, tmp_path: pathlib.Path) -> None:
     with open(default_stage_yaml(), encoding="utf-8") as stream:
         shipped = yaml.safe_load(stream)
     assert StageParams.from_dict(shipped) == params
-    assert set(shipped) == {field.name for field in dataclasses.fields(StageParams)}
+    # every field but the amplifier's input range, which comes from ccc_common.amplifier (one place)
+    assert set(shipped) | {"amplifier_input_min_v", "amplifier_input_max_v"} == {
+        field.name for field in dataclasses.fields(StageParams)}
+    assert (params.amplifier_input_min_v, params.amplifier_input_max_v) == (AMPLIFIER_INPUT_MIN_V, AMPLIFIER_INPUT_MAX_V)
 
 
 @pytest.mark.parametrize(
@@ -460,17 +464,3 @@ def test_validation_on_replace_and_missing_keys(params: StageParams) -> None:
         StageParams.from_dict(values)
     with pytest.raises(ValueError, match="mapping"):
         StageParams.from_dict([1, 2])
-
-
-def test_default_yaml_fallback_to_the_ament_share_dir(monkeypatch: pytest.MonkeyPatch,
-                                                      tmp_path: pathlib.Path) -> None:
-    monkeypatch.setattr(model, "_SOURCE_STAGE_YAML", tmp_path / "missing" / "stage.yaml")
-    monkeypatch.setattr(sys, "prefix", str(tmp_path / "empty_prefix"))
-    installed = tmp_path / "install" / "share" / "ccc_sim" / "config" / "stage.yaml"
-    installed.parent.mkdir(parents=True)
-    installed.write_text(pathlib.Path(model.__file__).parents[1].joinpath("config", "stage.yaml").read_text())
-    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "other") + ":" + str(tmp_path / "install"))
-    assert default_stage_yaml() == installed
-    monkeypatch.setenv("AMENT_PREFIX_PATH", "")
-    with pytest.raises(FileNotFoundError, match="stage.yaml not found"):
-        default_stage_yaml()

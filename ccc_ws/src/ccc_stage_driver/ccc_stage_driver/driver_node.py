@@ -27,41 +27,14 @@ from rclpy.node import Node
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from ccc_paths import ros_util
-from ccc_paths.reference import NS_PER_S
-from ccc_stage_driver.backend import BACKENDS, make_backend
-from ccc_stage_driver.safety import CommandGuard, GuardConfig, GuardState, validate_guard_config
-
-GUARD_PARAMETERS = ("u_min_x", "u_min_y", "u_max_x", "u_max_y", "refuse_margin", "command_timeout",
-                    "safe_value_x", "safe_value_y", "ramp_rate")
-
-
-def guard_config_from_parameters(values: Mapping[str, Any]) -> GuardConfig:
-    return GuardConfig(u_min=(float(values["u_min_x"]), float(values["u_min_y"])),
-                       u_max=(float(values["u_max_x"]), float(values["u_max_y"])),
-                       refuse_margin=float(values["refuse_margin"]), timeout=float(values["command_timeout"]),
-                       safe_value=(float(values["safe_value_x"]), float(values["safe_value_y"])),
-                       ramp_rate=float(values["ramp_rate"]))
-
-
-def validate_guard_parameters(values: Mapping[str, Any]) -> Optional[str]:
-    not_numbers = []
-    numbers = {}
-    for name in GUARD_PARAMETERS:
-        try:
-            numbers[name] = float(values[name])
-        except (TypeError, ValueError):
-            not_numbers.append(f"{name}={values[name]!r}")
-    if not_numbers:
-        return f"{', '.join(not_numbers)}: must be numbers (V, s, V/s as described)"
-    bad = [name for name, value in numbers.items() if not math.isfinite(value)]
-    if bad:
-        return f"{', '.join(bad)} must be finite"
-    try:
-        return validate_guard_config(guard_config_from_parameters(values))
-    except ValueError as exc:
-        return str(exc)
-
+from ccc_common import qos, topics
+from ccc_common.node_main import run
+from ccc_common.stamps import NS_PER_S
+from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
+from ccc_stage_driver.backend import make_backend
+from ccc_stage_driver.parameters import (GUARD_PARAMETERS, GUARD_TABLE, NODE_NAME, TABLE,
+                                         guard_config_from_parameters, validate_guard_parameters)
+from ccc_stage_driver.safety import CommandGuard, GuardState
 
 def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
     msg = PointStamped()
@@ -73,48 +46,25 @@ def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
 
 class StageDriver(Node):
     def __init__(self) -> None:
-        super().__init__("stage_driver")
-        d = ros_util.declare
-        self.backend_name = d(self, "backend", "sim", "stage I/O backend", choices=BACKENDS, read_only=True)
-        self.mode = d(self, "mode", "realtime", "realtime: wall-clock sampling; lockstep: own /clock, advance on command",
-                      choices=("realtime", "lockstep"), read_only=True)
-        self.control_rate = d(self, "control_rate", 1000.0, "sampling/control rate (Hz)", low=100.0, high=50000.0,
-                              read_only=True)
-        model_file = d(self, "model_file", "", "sim backend: stage model YAML (empty: ccc_sim's config/stage.yaml)",
-                       read_only=True)
-        seed = d(self, "seed", 0, "sim backend: sensor-noise seed (same seed, same run)", low=0, high=2**31 - 1,
-                 read_only=True)
-        self.duration = d(self, "duration", 0.0, "stop sampling after this much stage time (s); 0 runs until stopped",
-                          low=0.0, high=1e6, read_only=True)
-        self.frame_id = d(self, "frame_id", "stage", "frame of the published positions", read_only=True)
-        self.retransmit_period = d(self, "retransmit_period", 0.2,
-                                   "lockstep: re-send the pending sample after this much wall time (s)",
-                                   low=0.01, high=10.0, read_only=True)
-        self.wait_for_subscribers = d(self, "wait_for_subscribers", 1,
-                                      "lockstep: take the first sample only once this many subscriptions "
-                                      "(controller, recorder, ...) are matched on /stage/position",
-                                      low=0, high=100, read_only=True)
-        self.start_delay = d(self, "start_delay", 0.5,
-                             "lockstep: wall time between the subscribers being matched and the first sample (s), "
-                             "so that they also match the controller's topics", low=0.0, high=60.0, read_only=True)
-        d(self, "u_min_x", 0.0, "lowest amplifier input, x (V)", low=-2.0, high=10.0)
-        d(self, "u_min_y", 0.0, "lowest amplifier input, y (V)", low=-2.0, high=10.0)
-        d(self, "u_max_x", 10.0, "highest amplifier input, x (V)", low=-2.0, high=10.0)
-        d(self, "u_max_y", 10.0, "highest amplifier input, y (V)", low=-2.0, high=10.0)
-        d(self, "refuse_margin", 0.5, "commands beyond the limits by more than this are refused (V)", low=0.0, high=12.0)
-        d(self, "command_timeout", 0.05, "no command for this long: ramp to the safe value, ERROR (s)",
-          low=1e-3, high=60.0)
-        d(self, "safe_value_x", 0.0, "output ramped to when commands stop, x (V)", low=-2.0, high=10.0)
-        d(self, "safe_value_y", 0.0, "output ramped to when commands stop, y (V)", low=-2.0, high=10.0)
-        d(self, "ramp_rate", 20.0, "slew of the safety ramp and of the recovery (V/s)", low=1e-3, high=1e6)
-        guard_values = ros_util.parameter_values(self, GUARD_PARAMETERS)
+        super().__init__(NODE_NAME)
+        declared = declare_table(self, TABLE)
+        self.backend_name = declared["backend"]
+        self.mode = declared["mode"]
+        self.control_rate = declared["control_rate"]
+        self.duration = declared["duration"]
+        self.frame_id = declared["frame_id"]
+        self.retransmit_period = declared["retransmit_period"]
+        self.wait_for_subscribers = declared["wait_for_subscribers"]
+        self.start_delay = declared["start_delay"]
+        guard_values = parameter_values(self, GUARD_PARAMETERS)
         reason = validate_guard_parameters(guard_values)
         if reason:
             raise ValueError(f"invalid stage_driver parameters: {reason}")
         config = guard_config_from_parameters(guard_values)
         self.guard = CommandGuard(config, output=np.asarray(config.safe_value))
-        ros_util.install_validated_parameters(self, GUARD_PARAMETERS, validate_guard_parameters, self._apply_guard)
-        self.backend = make_backend(self.backend_name, self.control_rate, model_file, seed, self.guard.output)
+        install_validated_parameters(self, GUARD_TABLE, validate_guard_parameters, self._apply_guard)
+        self.backend = make_backend(self.backend_name, self.control_rate, declared["model_file"], declared["seed"],
+                                    self.guard.output)
         self.backend.write(self.guard.output)
 
         self.period_ns = NS_PER_S / self.control_rate
@@ -129,12 +79,12 @@ class StageDriver(Node):
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_publish_wall = 0.0
 
-        self._position_pub = self.create_publisher(PointStamped, "/stage/position", ros_util.STREAM)
-        self._true_pub = self.create_publisher(PointStamped, "/stage/true_position", ros_util.STREAM)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Vector3Stamped, "/stage/command", self._on_command, ros_util.STREAM)
+        self._position_pub = self.create_publisher(PointStamped, topics.POSITION, qos.STREAM)
+        self._true_pub = self.create_publisher(PointStamped, topics.TRUE_POSITION, qos.STREAM)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM)
         if self.mode == "lockstep":
-            self._clock_pub = self.create_publisher(ClockMsg, "/clock", ros_util.STREAM)
+            self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.STREAM)
             self._matched_at: Optional[float] = None
             self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
         else:
@@ -267,7 +217,7 @@ class StageDriver(Node):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    return ros_util.run(StageDriver, args, spin=ros_util.spin_events, name="stage_driver")
+    return run(StageDriver, args, name=NODE_NAME)
 
 
 if __name__ == "__main__":

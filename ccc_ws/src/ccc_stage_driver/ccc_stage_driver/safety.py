@@ -18,6 +18,8 @@ from typing import Optional
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ccc_common.amplifier import DEFAULT_COMMAND_MAX_V, DEFAULT_COMMAND_MIN_V
+
 
 class GuardState(Enum):
     OK = "ok"
@@ -27,8 +29,8 @@ class GuardState(Enum):
 
 @dataclass(frozen=True)
 class GuardConfig:
-    u_min: tuple[float, float] = (0.0, 0.0)
-    u_max: tuple[float, float] = (10.0, 10.0)
+    u_min: tuple[float, float] = (DEFAULT_COMMAND_MIN_V, DEFAULT_COMMAND_MIN_V)
+    u_max: tuple[float, float] = (DEFAULT_COMMAND_MAX_V, DEFAULT_COMMAND_MAX_V)
     refuse_margin: float = 0.5
     timeout: float = 0.05
     safe_value: tuple[float, float] = (0.0, 0.0)

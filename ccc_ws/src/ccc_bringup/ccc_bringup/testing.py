@@ -1,0 +1,130 @@
+"""Test and benchmark harness: the real nodes as separate processes on a private ROS domain, and an
+in-process rclpy client that talks to them the way the ``ros2`` CLI does (topics, parameter services).
+"""
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+from typing import Any, Callable, Mapping, Sequence
+
+import rclpy
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters, SetParametersAtomically
+from rclpy.node import Node
+
+from ccc_bringup.launcher import NodeProcess, start_process, start_suite, stop_all
+
+
+def private_ros_env() -> dict[str, str]:
+    """A ROS domain of our own, localhost only, so parallel runs and stray nodes never cross-talk."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(random.randint(120, 230))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def parameter_value(value: Any) -> ParameterValue:
+    """A Python value as the ParameterValue ``ros2 param set`` would send (types as YAML reads them)."""
+    v = ParameterValue()
+    if isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+    elif isinstance(value, str):
+        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
+    else:
+        raise TypeError(f"unsupported parameter value {value!r}")
+    return v
+
+
+def python_value(v: ParameterValue) -> Any:
+    return {ParameterType.PARAMETER_BOOL: v.bool_value, ParameterType.PARAMETER_INTEGER: v.integer_value,
+            ParameterType.PARAMETER_DOUBLE: v.double_value, ParameterType.PARAMETER_STRING: v.string_value,
+            ParameterType.PARAMETER_NOT_SET: None}.get(v.type)
+
+
+class GraphClient:
+    """An rclpy node in the test process, spun in a background thread."""
+
+    def __init__(self, env: Mapping[str, str], name: str = "ccc_test_client") -> None:
+        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = Node(name, context=self.context)
+        from rclpy.experimental import EventsExecutor  # keeps up with 1 kHz streams; the default one does not
+
+        self._executor = EventsExecutor(context=self.context)
+        self._executor.add_node(self.node)
+        self._lock = threading.Lock()
+        self._running = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self._running and self.context.ok():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(timeout=2.0)
+        self._executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    # topics -------------------------------------------------------------------------------------
+    def collect(self, msg_type: Any, topic: str, qos: Any) -> list:
+        received: list = []
+        self.node.create_subscription(msg_type, topic, received.append, qos)
+        return received
+
+    # parameter services (what `ros2 param get/set/describe` call) ------------------------------
+    def call(self, srv_type: Any, service: str, request: Any, timeout: float = 10.0) -> Any:
+        client = self.node.create_client(srv_type, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise TimeoutError(f"service {service} not available after {timeout} s")
+            future = client.call_async(request)
+            deadline = time.monotonic() + timeout
+            while not future.done():
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"no answer from {service}")
+                time.sleep(0.01)
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def set_parameters(self, node: str, values: Mapping[str, Any]) -> list:
+        request = SetParameters.Request(parameters=[ParameterMsg(name=k, value=parameter_value(v))
+                                                    for k, v in values.items()])
+        return list(self.call(SetParameters, f"/{node}/set_parameters", request).results)
+
+    def set_parameters_atomically(self, node: str, values: Mapping[str, Any]) -> Any:
+        request = SetParametersAtomically.Request(parameters=[ParameterMsg(name=k, value=parameter_value(v))
+                                                              for k, v in values.items()])
+        return self.call(SetParametersAtomically, f"/{node}/set_parameters_atomically", request).result
+
+    def get_parameters(self, node: str, names: Sequence[str]) -> dict[str, Any]:
+        response = self.call(GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=list(names)))
+        return {name: python_value(v) for name, v in zip(names, response.values)}
+
+    def describe_parameters(self, node: str, names: Sequence[str]) -> list:
+        return list(self.call(DescribeParameters, f"/{node}/describe_parameters",
+                               DescribeParameters.Request(names=list(names))).descriptors)
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str, poll: float = 0.02) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(poll)
+
+
+__all__ = ["GraphClient", "NodeProcess", "private_ros_env", "start_process", "start_suite", "stop_all", "wait_until"]

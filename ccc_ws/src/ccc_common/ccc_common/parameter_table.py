@@ -1,0 +1,159 @@
+"""One table per node of its ROS parameters: the single source of declarations, file checks and docs.
+
+In the spirit of generate_parameter_library's YAML (not available as a wheel here): each
+:class:`ParameterSpec` names one parameter with its default (which fixes its type), unit, range,
+choices, description and whether it is read-only. The node declares from it
+(:func:`ccc_common.ros_parameters.declare_table`), the ROS-free tools read parameter files through
+it (:func:`with_defaults`), tests check every shipped ``config/*.yaml`` against it
+(:func:`file_problems`) and ``docs/interfaces.md``'s tables are generated from it (:func:`markdown_table`).
+
+ROS-free.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Optional, Union
+
+ParameterValue = Union[bool, int, float, str, tuple[str, ...]]
+
+#: Parameters every rclpy node has, accepted in a parameter file beside a node's own.
+BUILTIN_PARAMETERS = ("use_sim_time",)
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One ROS parameter. ``default`` fixes the type (bool, int, float, str, or a tuple of str: a string array)."""
+
+    name: str
+    default: ParameterValue
+    description: str
+    unit: str = ""
+    low: Optional[float] = None
+    high: Optional[float] = None
+    read_only: bool = False
+    choices: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if (self.low is None) != (self.high is None):
+            raise ValueError(f"{self.name}: give both ends of the range or neither")
+        numeric = isinstance(self.default, (int, float)) and not isinstance(self.default, bool)
+        if self.low is not None and not numeric:
+            raise ValueError(f"{self.name}: a range needs a numeric default")
+        if self.choices and self.default not in self.choices:
+            raise ValueError(f"{self.name}: default {self.default!r} is not one of {self.choices}")
+
+    @property
+    def type_name(self) -> str:
+        return "string array" if isinstance(self.default, tuple) else type(self.default).__name__
+
+    @property
+    def ros_default(self) -> Any:
+        """The default as rclpy declares it (a list for a string array)."""
+        return list(self.default) if isinstance(self.default, tuple) else self.default
+
+    @property
+    def full_description(self) -> str:
+        """The descriptor text ``ros2 param describe`` shows: what it is, with its unit."""
+        return f"{self.description} ({self.unit})" if self.unit else self.description
+
+    def problem(self, value: Any) -> Optional[str]:
+        """Why ``value`` cannot be this parameter (type, range, choices, finiteness), else None."""
+        if not same_type(self.default, value):
+            return f"{self.name}={value!r}: must be a {self.type_name}"
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{self.name}={value!r}: must be finite"
+        if self.low is not None and self.high is not None and not self.low <= value <= self.high:
+            return f"{self.name}={value!r}: outside [{self.low:g}, {self.high:g}] {self.unit}".rstrip()
+        if self.choices and value not in self.choices:
+            return f"{self.name}={value!r}: use one of {', '.join(self.choices)}"
+        return None
+
+
+def same_type(default: ParameterValue, value: Any) -> bool:
+    """ROS parameter typing: bool is not an integer; an integer is accepted where a double is expected
+    only as a file value (YAML writes 1 for 1.0), which rclpy converts on load."""
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, float):
+        return isinstance(value, (int, float))
+    if isinstance(default, tuple):
+        return isinstance(value, (list, tuple)) and all(isinstance(item, str) for item in value)
+    return isinstance(value, type(default))
+
+
+ParameterTable = Sequence[ParameterSpec]
+
+
+def names(table: ParameterTable) -> list[str]:
+    return [spec.name for spec in table]
+
+
+def defaults(table: ParameterTable) -> dict[str, ParameterValue]:
+    return {spec.name: spec.default for spec in table}
+
+
+def by_name(table: ParameterTable) -> dict[str, ParameterSpec]:
+    return {spec.name: spec for spec in table}
+
+
+def writable(table: ParameterTable) -> list[str]:
+    """The names ``ros2 param set`` may change at run time."""
+    return [spec.name for spec in table if not spec.read_only]
+
+
+def file_problems(table: ParameterTable, values: Mapping[str, Any], node: str) -> list[str]:
+    """Everything wrong with one node's section of a parameter file: unknown names, wrong types, out of range."""
+    specs = by_name(table)
+    problems = [f"{node}: unknown parameter '{name}' (known: {', '.join(specs)})"
+                for name in values if name not in specs and name not in BUILTIN_PARAMETERS]
+    problems += [f"{node}: {problem}" for name, value in values.items() if name in specs
+                 for problem in [specs[name].problem(value)] if problem]
+    return problems
+
+
+def with_defaults(table: ParameterTable, values: Mapping[str, Any], node: str) -> dict[str, Any]:
+    """A parameter-file section completed with the table's defaults; any problem is a ValueError."""
+    problems = file_problems(table, values, node)
+    if problems:
+        raise ValueError("; ".join(problems))
+    merged = defaults(table)
+    merged.update({name: value for name, value in values.items() if name in merged})
+    for spec in table:  # as rclpy does on load: a YAML integer where a double is declared becomes a double
+        if isinstance(spec.default, float):
+            merged[spec.name] = float(merged[spec.name])
+    return merged
+
+
+def markdown_table(table: ParameterTable) -> str:
+    """The node's parameter table as docs/interfaces.md shows it (generated, then checked by a test)."""
+    rows = ["| name | type | default | unit | range / choices | read-only | description |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for spec in table:
+        if spec.choices:
+            allowed = ", ".join(spec.choices)
+        elif spec.low is not None:
+            allowed = f"{spec.low:g} .. {spec.high:g}"
+        else:
+            allowed = ""
+        default = _markdown_value(spec.default)
+        rows.append(f"| `{spec.name}` | {spec.type_name} | {default} | {spec.unit} | {allowed} | "
+                    f"{'yes' if spec.read_only else ''} | {spec.description} |")
+    return "\n".join(rows)
+
+
+def _markdown_value(value: ParameterValue) -> str:
+    if isinstance(value, bool):
+        return "`true`" if value else "`false`"
+    if isinstance(value, str):
+        return f"`\"{value}\"`" if value == "" else f"`{value}`"
+    if isinstance(value, tuple):
+        return "`[" + ", ".join(value) + "]`"
+    return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
+
+
+def per_axis(stem: str, default: ParameterValue, description: str, **kwargs: Any) -> Iterable[ParameterSpec]:
+    """``<stem>_x`` and ``<stem>_y`` with the same default, unit and range."""
+    for axis in "xy":
+        yield ParameterSpec(f"{stem}_{axis}", default, f"{description}, {axis}", **kwargs)

@@ -1,0 +1,33 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ccc_tools</name>
+  <version>0.2.0</version>
+  <description>Offline and analysis tools: rosbag2 bag I/O and recorder, contour scoring, the report, the offline experiment and gain tuning.</description>
+  <maintainer email="ccc@example.org">ccc developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>ccc_common</exec_depend>
+  <exec_depend>ccc_paths</exec_depend>
+  <exec_depend>ccc_controller</exec_depend>
+  <exec_depend>ccc_sim</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
