@@ -81,7 +81,7 @@ def realtime(rates: list[float], seconds: float) -> list[dict]:
         })
         try:
             def driver_statuses() -> list:
-                return [s for a in arrays for s in a.status if s.name.startswith("stage_driver")]
+                return [s for a in arrays for s in a.status if s.name == "/stage_driver: stage"]
 
             wait_until(lambda: any(s.message == "finished" for s in driver_statuses()[-1:]), seconds + 60.0,
                        f"the {rate:g} Hz run to finish", poll=0.2)

@@ -7,6 +7,8 @@
   <maintainer email="ccc@example.org">ccc developers</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
   <exec_depend>ccc_common</exec_depend>
   <exec_depend>ccc_paths</exec_depend>
   <exec_depend>ccc_controller</exec_depend>
@@ -17,15 +19,16 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>ccc_sim</test_depend>
   <test_depend>std_msgs</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
   <test_depend>std_srvs</test_depend>
   <test_depend>nav_msgs</test_depend>
   <test_depend>trajectory_msgs</test_depend>
   <test_depend>diagnostic_msgs</test_depend>
   <test_depend>python3-numpy</test_depend>
-  <test_depend>python3-yaml</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>

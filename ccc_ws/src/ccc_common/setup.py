@@ -1,25 +1,24 @@
 # SPDX-License-Identifier: Apache-2.0
 from setuptools import find_packages, setup
 
-package_name = 'ccc_common'
+package_name = "ccc_common"
 
 setup(
     name=package_name,
-    version='0.2.0',
-    packages=find_packages(exclude=['test']),
+    version="0.2.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='ccc developers',
-    maintainer_email='ccc@example.org',
-    description='Shared pieces of the ccc suite.',
-    license='Apache-2.0',
-    tests_require=['pytest'],
+    maintainer="ccc developers",
+    maintainer_email="ccc@example.org",
+    description="Shared pieces of the ccc suite.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
     entry_points={
-        'console_scripts': [
-        ],
+        "console_scripts": [],
     },
 )

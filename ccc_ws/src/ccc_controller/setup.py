@@ -3,27 +3,27 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-package_name = 'ccc_controller'
+package_name = "ccc_controller"
 
 setup(
     name=package_name,
-    version='0.2.0',
-    packages=find_packages(exclude=['test']),
+    version="0.2.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='ccc developers',
-    maintainer_email='ccc@example.org',
-    description='Cross-coupling contour controller.',
-    license='Apache-2.0',
-    tests_require=['pytest'],
+    maintainer="ccc developers",
+    maintainer_email="ccc@example.org",
+    description="Cross-coupling contour controller.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
     entry_points={
-        'console_scripts': [
-            'ccc_controller = ccc_controller.controller_node:main',
+        "console_scripts": [
+            "ccc_controller = ccc_controller.controller_node:main",
         ],
     },
 )

@@ -3,27 +3,30 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-package_name = 'ccc_paths'
+package_name = "ccc_paths"
 
 setup(
     name=package_name,
-    version='0.2.0',
-    packages=find_packages(exclude=['test']),
+    version="0.2.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='ccc developers',
-    maintainer_email='ccc@example.org',
-    description='Time-parameterised contour paths (lines, arcs, dwells), the paper presets, the reference codec and the trajectory publisher node..',
-    license='Apache-2.0',
-    tests_require=['pytest'],
+    maintainer="ccc developers",
+    maintainer_email="ccc@example.org",
+    description=(
+        "Time-parameterised contour paths (lines, arcs, dwells), the paper presets, "
+        "the reference codec and the trajectory publisher node."
+    ),
+    license="Apache-2.0",
+    tests_require=["pytest"],
     entry_points={
-        'console_scripts': [
-            'trajectory_publisher = ccc_paths.trajectory_publisher:main',
+        "console_scripts": [
+            "trajectory_publisher = ccc_paths.trajectory_publisher:main",
         ],
     },
 )

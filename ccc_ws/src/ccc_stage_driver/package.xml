@@ -7,6 +7,8 @@
   <maintainer email="ccc@example.org">ccc developers</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
   <exec_depend>ccc_common</exec_depend>
   <exec_depend>ccc_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -7,6 +7,8 @@
   <maintainer email="ccc@example.org">ccc developers</maintainer>
   <license>Apache-2.0</license>
 
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
   <exec_depend>ccc_common</exec_depend>
   <exec_depend>ccc_paths</exec_depend>
   <exec_depend>ccc_controller</exec_depend>
@@ -23,6 +25,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
+  <test_depend>builtin_interfaces</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>

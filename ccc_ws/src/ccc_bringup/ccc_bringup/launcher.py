@@ -1,4 +1,6 @@
-"""``ccc_bringup``: start the ccc suite as separate processes on a machine without ``ros2 launch``.
+# SPDX-License-Identifier: Apache-2.0
+"""
+``ccc_bringup``: start the ccc suite as separate processes on a machine without ``ros2 launch``.
 
 It starts the same nodes with the same parameter files as ``ccc_suite.launch.py`` (both read
 :data:`ccc_bringup.suite.SUITE`), prefixes their output with the node name, and stops them all with
@@ -7,20 +9,30 @@ SIGINT (then SIGTERM, SIGKILL) on Ctrl-C or when one of them exits.
     ccc_bringup                       # real time, 1 kHz, the shipped parameter files
     ccc_bringup --lockstep            # the driver owns /clock
     ccc_bringup --set ccc_controller:cross_coupling:=false --record out/bag
+    ccc_bringup --lockstep --namespace stage2   # a second suite beside the first, one ROS domain
 """
+
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 import os
 import signal
 import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any, Mapping, Optional, Sequence
 
-from ccc_bringup.suite import SUITE, NodeSpec, command_line, find_executable, lockstep_overrides, ros_value
+from ccc_bringup.suite import (
+    command_line,
+    find_executable,
+    lockstep_overrides,
+    namespace_arguments,
+    NodeSpec,
+    ros_value,
+    SUITE,
+)
 
 
 @dataclass
@@ -41,14 +53,26 @@ class NodeProcess:
         return self.popen.wait()
 
 
-def start_process(name: str, argv: Sequence[str], env: Optional[Mapping[str, str]] = None,
-                  echo: bool = True) -> NodeProcess:
-    """Start one node process; it imports the packages this process imports (its PYTHONPATH is our
-    sys.path), so the ``python -m`` fallback of a source checkout finds them too."""
+def start_process(
+    name: str, argv: Sequence[str], env: Optional[Mapping[str, str]] = None, echo: bool = True
+) -> NodeProcess:
+    """
+    Start one node process.
+
+    It imports the packages this process imports (its PYTHONPATH is our sys.path), so the ``python
+    -m`` fallback of a source checkout finds them too.
+    """
     child_env = dict(os.environ if env is None else env)
     child_env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
-    popen = subprocess.Popen(list(argv), env=child_env, stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True)
+    popen = subprocess.Popen(
+        list(argv),
+        env=child_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        bufsize=1,
+        start_new_session=True,
+    )
     process = NodeProcess(name, popen)
     threading.Thread(target=_forward, args=(process, echo), daemon=True).start()
     return process
@@ -62,37 +86,71 @@ def _forward(process: NodeProcess, echo: bool) -> None:
             sys.stdout.flush()
 
 
-def recorder_command(output: str, topics: Sequence[str] = ()) -> list[str]:
+def recorder_command(output: str, topics: Sequence[str] = (), namespace: str = "") -> list[str]:
+    """
+    Return the bag recorder's command line, in ``namespace`` like the suite it records.
+
+    Its relative topic names resolve there, and ``/clock`` is remapped as the nodes' is.
+    """
     executable = find_executable("ccc_tools", "bag_recorder")
     argv = [executable] if executable else [sys.executable, "-m", "ccc_tools.bag_recorder"]
     argv += ["--ros-args", "-p", f"output:={output}"]
     if topics:
         argv += ["-p", "topics:=[" + ",".join(topics) + "]"]
-    return argv
+    return argv + namespace_arguments(namespace)
 
 
-def start_suite(lockstep: bool = False, overrides: Optional[Mapping[str, Mapping[str, Any]]] = None,
-                record: Optional[str] = None, env: Optional[Mapping[str, str]] = None,
-                echo: bool = True, specs: Sequence[NodeSpec] = SUITE) -> list[NodeProcess]:
-    """Start the recorder (if asked) first and the driver last, so nothing sampled is missed."""
+def start_suite(
+    lockstep: bool = False,
+    overrides: Optional[Mapping[str, Mapping[str, Any]]] = None,
+    record: Optional[str] = None,
+    env: Optional[Mapping[str, str]] = None,
+    echo: bool = True,
+    specs: Sequence[NodeSpec] = SUITE,
+    namespace: str = "",
+) -> list[NodeProcess]:
+    """
+    Start the recorder (if asked) first and the driver last, so nothing sampled is missed.
+
+    ``namespace`` (``stage2`` or ``/stage2``) puts every process of the suite under it, so several
+    suites share one ROS domain; the output prefix then names the namespace too.
+    """
+    prefix = namespace.strip().strip("/")
+    label = (lambda name: f"{prefix}/{name}") if prefix else (lambda name: name)
     processes = []
     if record:
-        processes.append(start_process("bag_recorder", recorder_command(record), env, echo))
+        processes.append(
+            start_process(
+                label("bag_recorder"), recorder_command(record, namespace=namespace), env, echo
+            )
+        )
     for spec in specs:
         node_overrides = dict(lockstep_overrides(spec)) if lockstep else {}
         node_overrides.update((overrides or {}).get(spec.executable, {}))
-        processes.append(start_process(spec.executable, command_line(spec, node_overrides), env, echo))
+        processes.append(
+            start_process(
+                label(spec.executable), command_line(spec, node_overrides, namespace), env, echo
+            )
+        )
     return processes
 
 
 def stop_all(processes: Sequence[NodeProcess]) -> None:
-    """Stop in reverse start order: the driver first (the stage stops being commanded), the recorder last."""
+    """
+    Stop in reverse start order.
+
+    The driver first (the stage stops being commanded), the recorder last.
+    """
     for process in reversed(processes):
         process.stop()
 
 
 def typed_value(text: str) -> Any:
-    """A command-line value typed as ``ros2 param set`` types it: bool, integer, double, else string."""
+    """
+    A command-line value typed as ``ros2 param set`` types it.
+
+    Bool, integer, double, else string.
+    """
     if text.lower() in ("true", "false"):
         return text.lower() == "true"
     for kind in (int, float):
@@ -110,17 +168,36 @@ def parse_set(values: Sequence[str]) -> dict[str, dict[str, Any]]:
         node, sep, rest = item.partition(":")
         name, sep2, value = rest.partition(":=")
         if not (sep and sep2 and node and name):
-            raise ValueError(f"--set {item!r}: expected NODE:PARAMETER:=VALUE, e.g. ccc_controller:kp_x:=1.0e5")
+            raise ValueError(
+                f"--set {item!r}: expected NODE:PARAMETER:=VALUE, e.g. ccc_controller:kp_x:=1.0e5"
+            )
         result.setdefault(node, {})[name] = typed_value(value)
     return result
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="ccc_bringup", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--lockstep", action="store_true", help="the driver owns /clock; the others use sim time")
-    parser.add_argument("--set", action="append", default=[], metavar="NODE:PARAM:=VALUE",
-                        help="override one parameter of one node (repeatable)")
-    parser.add_argument("--record", metavar="BAG", help="also record the ccc topics into this bag folder")
+    parser.add_argument(
+        "--lockstep", action="store_true", help="the driver owns /clock; the others use sim time"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE:PARAM:=VALUE",
+        help="override one parameter of one node (repeatable)",
+    )
+    parser.add_argument(
+        "--record", metavar="BAG", help="also record the ccc topics into this bag folder"
+    )
+    parser.add_argument(
+        "--namespace",
+        default="",
+        metavar="NS",
+        help="run the suite under this namespace (e.g. stage2: "
+        "/stage2/stage/position, /stage2/ccc_controller), beside another "
+        "suite in the same ROS domain",
+    )
     args = parser.parse_args(argv)
     try:
         overrides = parse_set(args.set)
@@ -129,10 +206,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     known = {spec.executable for spec in SUITE}
     unknown = set(overrides) - known
     if unknown:
-        parser.error(f"--set names unknown node(s) {', '.join(sorted(unknown))}; nodes: {', '.join(sorted(known))}")
+        parser.error(
+            f"--set names unknown node(s) {', '.join(sorted(unknown))}; nodes: "
+            f"{', '.join(sorted(known))}"
+        )
     for node, params in overrides.items():
         print(f"override {node}: " + ", ".join(f"{k}:={ros_value(v)}" for k, v in params.items()))
-    processes = start_suite(args.lockstep, overrides, args.record, os.environ)
+    processes = start_suite(
+        args.lockstep, overrides, args.record, os.environ, namespace=args.namespace
+    )
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -141,8 +223,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         ended = [p for p in processes if p.popen.poll() is not None]
         if ended:
             exit_code = ended[0].popen.returncode or 1
-            print(f"ccc_bringup: {ended[0].name} exited with code {ended[0].popen.returncode}; stopping the others",
-                  file=sys.stderr)
+            print(
+                f"ccc_bringup: {ended[0].name} exited with code {ended[0].popen.returncode}; "
+                "stopping the others",
+                file=sys.stderr,
+            )
             break
         time.sleep(0.2)
     stop_all(processes)

@@ -1,6 +1,11 @@
-"""Test and benchmark harness: the real nodes as separate processes on a private ROS domain, and an
-in-process rclpy client that talks to them the way the ``ros2`` CLI does (topics, parameter services).
+# SPDX-License-Identifier: Apache-2.0
 """
+Test and benchmark harness.
+
+The real nodes as separate processes on a private ROS domain, and an in-process rclpy client that
+talks to them the way the ``ros2`` CLI does (topics, parameter services).
+"""
+
 from __future__ import annotations
 
 import os
@@ -9,17 +14,22 @@ import threading
 import time
 from typing import Any, Callable, Mapping, Sequence
 
-import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters, SetParametersAtomically
+from rcl_interfaces.srv import (
+    DescribeParameters,
+    GetParameters,
+    SetParameters,
+    SetParametersAtomically,
+)
+import rclpy
 from rclpy.node import Node
 
 from ccc_bringup.launcher import NodeProcess, start_process, start_suite, stop_all
 
 
 def private_ros_env() -> dict[str, str]:
-    """A ROS domain of our own, localhost only, so parallel runs and stray nodes never cross-talk."""
+    """A ROS domain of our own, localhost only: parallel runs and stray nodes never cross-talk."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(random.randint(120, 230))
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -28,7 +38,7 @@ def private_ros_env() -> dict[str, str]:
 
 
 def parameter_value(value: Any) -> ParameterValue:
-    """A Python value as the ParameterValue ``ros2 param set`` would send (types as YAML reads them)."""
+    """A Python value as the ParameterValue ``ros2 param set`` sends (types as YAML reads them)."""
     v = ParameterValue()
     if isinstance(value, bool):
         v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
@@ -44,9 +54,13 @@ def parameter_value(value: Any) -> ParameterValue:
 
 
 def python_value(v: ParameterValue) -> Any:
-    return {ParameterType.PARAMETER_BOOL: v.bool_value, ParameterType.PARAMETER_INTEGER: v.integer_value,
-            ParameterType.PARAMETER_DOUBLE: v.double_value, ParameterType.PARAMETER_STRING: v.string_value,
-            ParameterType.PARAMETER_NOT_SET: None}.get(v.type)
+    return {
+        ParameterType.PARAMETER_BOOL: v.bool_value,
+        ParameterType.PARAMETER_INTEGER: v.integer_value,
+        ParameterType.PARAMETER_DOUBLE: v.double_value,
+        ParameterType.PARAMETER_STRING: v.string_value,
+        ParameterType.PARAMETER_NOT_SET: None,
+    }.get(v.type)
 
 
 class GraphClient:
@@ -58,7 +72,9 @@ class GraphClient:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = Node(name, context=self.context)
-        from rclpy.experimental import EventsExecutor  # keeps up with 1 kHz streams; the default one does not
+        from rclpy.experimental import (
+            EventsExecutor,
+        )  # keeps up with 1 kHz streams; the default one does not
 
         self._executor = EventsExecutor(context=self.context)
         self._executor.add_node(self.node)
@@ -100,26 +116,52 @@ class GraphClient:
         finally:
             self.node.destroy_client(client)
 
+    # ``node``: a node name in the root namespace (``ccc_controller``) or fully qualified
+    # (``/stage2/ccc_controller``), as ``ros2 param`` takes it
     def set_parameters(self, node: str, values: Mapping[str, Any]) -> list:
-        request = SetParameters.Request(parameters=[ParameterMsg(name=k, value=parameter_value(v))
-                                                    for k, v in values.items()])
-        return list(self.call(SetParameters, f"/{node}/set_parameters", request).results)
+        request = SetParameters.Request(
+            parameters=[ParameterMsg(name=k, value=parameter_value(v)) for k, v in values.items()]
+        )
+        return list(self.call(SetParameters, f"{node_path(node)}/set_parameters", request).results)
 
     def set_parameters_atomically(self, node: str, values: Mapping[str, Any]) -> Any:
-        request = SetParametersAtomically.Request(parameters=[ParameterMsg(name=k, value=parameter_value(v))
-                                                              for k, v in values.items()])
-        return self.call(SetParametersAtomically, f"/{node}/set_parameters_atomically", request).result
+        request = SetParametersAtomically.Request(
+            parameters=[ParameterMsg(name=k, value=parameter_value(v)) for k, v in values.items()]
+        )
+        service = f"{node_path(node)}/set_parameters_atomically"
+        return self.call(SetParametersAtomically, service, request).result
 
     def get_parameters(self, node: str, names: Sequence[str]) -> dict[str, Any]:
-        response = self.call(GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=list(names)))
+        response = self.call(
+            GetParameters,
+            f"{node_path(node)}/get_parameters",
+            GetParameters.Request(names=list(names)),
+        )
         return {name: python_value(v) for name, v in zip(names, response.values)}
 
     def describe_parameters(self, node: str, names: Sequence[str]) -> list:
-        return list(self.call(DescribeParameters, f"/{node}/describe_parameters",
-                               DescribeParameters.Request(names=list(names))).descriptors)
+        return list(
+            self.call(
+                DescribeParameters,
+                f"{node_path(node)}/describe_parameters",
+                DescribeParameters.Request(names=list(names)),
+            ).descriptors
+        )
 
 
-def wait_until(condition: Callable[[], bool], timeout: float, what: str, poll: float = 0.02) -> None:
+def node_path(node: str) -> str:
+    """
+    Return the fully qualified name a node's parameter services hang under.
+
+    ``ccc_controller`` -> ``/ccc_controller``; ``/stage2/ccc_controller`` and
+    ``stage2/ccc_controller`` -> ``/stage2/ccc_controller`` (as ``ros2 param`` takes either).
+    """
+    return "/" + node.strip().strip("/")
+
+
+def wait_until(
+    condition: Callable[[], bool], timeout: float, what: str, poll: float = 0.02
+) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
         if time.monotonic() > deadline:
@@ -127,4 +169,13 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str, poll: f
         time.sleep(poll)
 
 
-__all__ = ["GraphClient", "NodeProcess", "private_ros_env", "start_process", "start_suite", "stop_all", "wait_until"]
+__all__ = [
+    "GraphClient",
+    "NodeProcess",
+    "node_path",
+    "private_ros_env",
+    "start_process",
+    "start_suite",
+    "stop_all",
+    "wait_until",
+]

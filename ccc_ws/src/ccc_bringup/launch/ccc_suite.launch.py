@@ -1,38 +1,77 @@
-"""ros2 launch ccc_sim ccc_suite.launch.py [lockstep:=true] [record:=out/bag]
-
-Starts the nodes of ccc_bringup.suite.SUITE (the same list and parameter files ccc_bringup uses on
-pip-only machines), each as its own process. With record:=DIR it also runs `ros2 bag record`
-(rosbag2, MCAP) on the ccc topics.
+# SPDX-License-Identifier: Apache-2.0
 """
+Launch the ccc suite: ``ros2 launch ccc_bringup ccc_suite.launch.py``.
+
+Arguments: ``lockstep:=true``, ``record:=out/bag``, ``namespace:=stage2``. Starts the nodes of
+ccc_bringup.suite.SUITE (the same list and parameter files ccc_bringup uses on pip-only machines),
+each as its own process. With record:=DIR it also runs `ros2 bag record`
+(rosbag2, MCAP) on the ccc topics. With namespace:=NS every node (and the recorder) runs under /NS
+with /clock remapped to /NS/clock, so a second suite runs beside the first in one ROS domain.
+"""
+
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from ccc_tools.bagio import CCC_TOPICS
-from ccc_bringup.suite import SUITE, lockstep_overrides
+from ccc_bringup.suite import lockstep_overrides, SUITE
+from ccc_common import topics
+from ccc_common.config import node_parameters
 
 
 def _nodes(context):
     lockstep = LaunchConfiguration("lockstep").perform(context).lower() in ("1", "true", "yes")
     record = LaunchConfiguration("record").perform(context)
+    namespace = topics.normalize_namespace(LaunchConfiguration("namespace").perform(context))
+    # /clock is absolute (rclpy's time source): each suite gets its own, as in ccc_bringup
+    remappings = [(topics.CLOCK, f"{namespace}{topics.CLOCK}")] if namespace else []
     actions = []
     if record:
-        actions.append(ExecuteProcess(cmd=["ros2", "bag", "record", "-s", "mcap", "-o", record, *CCC_TOPICS],
-                                      output="screen"))
+        # absolute names of this suite's topics (its /clock is /NS/clock), so `ros2 bag record`
+        # records this suite only, whatever namespace it resolves relative names in
+        names = [
+            f"{namespace}{name}" if name == topics.CLOCK else topics.resolve(name, namespace)
+            for name in topics.RECORDED
+        ]
+        cmd = ["ros2", "bag", "record", "-s", "mcap", "-o", record, *names]
+        actions.append(ExecuteProcess(cmd=cmd, output="screen"))
     for spec in SUITE:
         overrides = dict(spec.overrides)
         if lockstep:
             overrides.update(lockstep_overrides(spec))
-        actions.append(Node(package=spec.package, executable=spec.executable, name=spec.executable,
-                            parameters=[str(spec.params_path()), overrides], output="screen"))
+        # as a dict, not the file: launch_ros keys it by the node's full name, which rcl matches
+        # under a namespace too (a file's `ccc_controller:` section matches only /ccc_controller)
+        parameters = node_parameters(spec.params_path(), spec.executable)
+        actions.append(
+            Node(
+                package=spec.package,
+                executable=spec.executable,
+                name=spec.executable,
+                namespace=namespace or None,
+                remappings=remappings,
+                parameters=[parameters, overrides],
+                output="screen",
+            )
+        )
     return actions
 
 
 def generate_launch_description():
-    return LaunchDescription([
-        DeclareLaunchArgument("lockstep", default_value="false",
-                              description="true: the stage driver owns /clock and advances on each command"),
-        DeclareLaunchArgument("record", default_value="", description="bag folder to record the ccc topics into"),
-        OpaqueFunction(function=_nodes),
-    ])
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "lockstep",
+                default_value="false",
+                description="true: the stage driver owns /clock and advances on each command",
+            ),
+            DeclareLaunchArgument(
+                "record", default_value="", description="bag folder to record the ccc topics into"
+            ),
+            DeclareLaunchArgument(
+                "namespace",
+                default_value="",
+                description="run the suite under this namespace (e.g. stage2), beside another",
+            ),
+            OpaqueFunction(function=_nodes),
+        ]
+    )

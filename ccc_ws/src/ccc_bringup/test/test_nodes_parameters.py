@@ -1,14 +1,14 @@
+# SPDX-License-Identifier: Apache-2.0
 """Live tuning of the controller through its parameter services (what `ros2 param` calls)."""
+
 from __future__ import annotations
 
+
 import pytest
+from rcl_interfaces.msg import ParameterType
 
-pytest.importorskip("rclpy")
-
-from rcl_interfaces.msg import ParameterType  # noqa: E402
-
-from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all  # noqa: E402
-from ccc_bringup.suite import SUITE  # noqa: E402
+from ccc_bringup.suite import SUITE
+from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all
 
 pytestmark = pytest.mark.ros
 CONTROLLER = [spec for spec in SUITE if spec.executable == "ccc_controller"]
@@ -27,8 +27,12 @@ def controller():
 def test_get_returns_the_shipped_parameter_file_values(controller):
     import yaml
 
-    shipped = yaml.safe_load(CONTROLLER[0].params_path().read_text())["ccc_controller"]["ros__parameters"]
-    values = controller.get_parameters("ccc_controller", ["kp_x", "ki_y", "kd_x", "cross_coupling", "estimator"])
+    shipped = yaml.safe_load(CONTROLLER[0].params_path().read_text())["ccc_controller"][
+        "ros__parameters"
+    ]
+    values = controller.get_parameters(
+        "ccc_controller", ["kp_x", "ki_y", "kd_x", "cross_coupling", "estimator"]
+    )
     for name, value in values.items():
         assert value == shipped[name], name
 
@@ -49,19 +53,25 @@ def test_set_then_get(controller):
 def test_atomic_set_of_both_axes(controller):
     result = controller.set_parameters_atomically("ccc_controller", {"ki_x": 3.0e6, "ki_y": 3.5e6})
     assert result.successful
-    assert controller.get_parameters("ccc_controller", ["ki_x", "ki_y"]) == {"ki_x": 3.0e6, "ki_y": 3.5e6}
+    assert controller.get_parameters("ccc_controller", ["ki_x", "ki_y"]) == {
+        "ki_x": 3.0e6,
+        "ki_y": 3.5e6,
+    }
 
 
-@pytest.mark.parametrize("values", [
-    {"kp_x": float("nan")},
-    {"kd_y": float("inf")},
-    {"ki_x": -1.0},                      # negative gain
-    {"kp_x": "fast"},                    # wrong type
-    {"u_min_x": 6.0, "u_max_x": 5.0},    # limits crossed (atomic: checked together)
-    {"estimator": "magic"},
-    {"tracking_time_constant": 0.0005},  # below dt = 1 ms: back-calculation would over-correct
-    {"control_rate": 2000.0},            # read-only
-])
+@pytest.mark.parametrize(
+    "values",
+    [
+        {"kp_x": float("nan")},
+        {"kd_y": float("inf")},
+        {"ki_x": -1.0},  # negative gain
+        {"kp_x": "fast"},  # wrong type
+        {"u_min_x": 6.0, "u_max_x": 5.0},  # limits crossed (atomic: checked together)
+        {"estimator": "magic"},
+        {"tracking_time_constant": 0.0005},  # below dt = 1 ms: back-calculation would over-correct
+        {"control_rate": 2000.0},  # read-only
+    ],
+)
 def test_invalid_sets_are_rejected_with_a_reason_and_change_nothing(controller, values):
     names = list(values)
     before = controller.get_parameters("ccc_controller", names)
@@ -69,7 +79,9 @@ def test_invalid_sets_are_rejected_with_a_reason_and_change_nothing(controller, 
     assert not result.successful
     assert result.reason, "a rejected set must say why"
     assert controller.get_parameters("ccc_controller", names) == before
-    assert controller.get_parameters("ccc_controller", ["kp_x"])["kp_x"] is not None, "the node must survive"
+    assert controller.get_parameters("ccc_controller", ["kp_x"])["kp_x"] is not None, (
+        "the node must survive"
+    )
 
 
 def test_a_rejected_atomic_set_leaves_the_valid_half_unapplied(controller):

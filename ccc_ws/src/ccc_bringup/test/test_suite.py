@@ -1,22 +1,29 @@
+# SPDX-License-Identifier: Apache-2.0
 """The suite description shared by the launch file and ccc_bringup (ROS-free parts)."""
+
+from pathlib import Path
+
 import pytest
 import yaml
 
 from ccc_bringup.launcher import parse_set
-from ccc_bringup.suite import SUITE, command_line, lockstep_overrides
+from ccc_bringup.suite import command_line, lockstep_overrides, SUITE
 
 
 def test_every_node_has_a_shipped_parameter_file_for_its_own_node_name():
     for spec in SUITE:
         document = yaml.safe_load(spec.params_path().read_text())
-        assert spec.executable in document and "ros__parameters" in document[spec.executable], spec.params_file
+        assert spec.executable in document and "ros__parameters" in document[spec.executable], (
+            spec.params_file
+        )
 
 
 def test_command_line_passes_the_parameter_file_and_typed_overrides():
     spec = next(s for s in SUITE if s.executable == "ccc_controller")
     argv = command_line(spec, {"cross_coupling": False, "kp_x": 5000.0})
     i = argv.index("--ros-args")
-    assert argv[i + 1:i + 3] == ["--params-file", str(spec.params_path())]
+    params_file = argv[i + 1], argv[i + 2]
+    assert params_file == ("--params-file", str(spec.params_path()))
     assert argv[-4:] == ["-p", "cross_coupling:=false", "-p", "kp_x:=5000.0"]
 
 
@@ -27,10 +34,16 @@ def test_lockstep_gives_the_driver_the_clock_and_the_others_sim_time():
 
 
 def test_parse_set_types_values_like_yaml_and_rejects_malformed_items():
-    assert parse_set(["ccc_controller:kp_x:=1.5e4", "ccc_controller:cross_coupling:=false",
-                      "trajectory_publisher:preset:=tangent_circle"]) == {
+    assert parse_set(
+        [
+            "ccc_controller:kp_x:=1.5e4",
+            "ccc_controller:cross_coupling:=false",
+            "trajectory_publisher:preset:=tangent_circle",
+        ]
+    ) == {
         "ccc_controller": {"kp_x": 1.5e4, "cross_coupling": False},
-        "trajectory_publisher": {"preset": "tangent_circle"}}
+        "trajectory_publisher": {"preset": "tangent_circle"},
+    }
     with pytest.raises(ValueError, match="NODE:PARAMETER:=VALUE"):
         parse_set(["kp_x=3"])
 
@@ -40,4 +53,67 @@ def test_the_launch_file_is_valid_python_that_reads_the_suite():
 
     source = (Path(__file__).resolve().parents[1] / "launch" / "ccc_suite.launch.py").read_text()
     compile(source, "ccc_suite.launch.py", "exec")  # launch/launch_ros are not installable here
-    assert "from ccc_bringup.suite import SUITE" in source and "generate_launch_description" in source
+    assert "from ccc_bringup.suite import lockstep_overrides, SUITE" in source
+    assert "generate_launch_description" in source
+
+
+def test_a_namespace_puts_every_node_and_its_clock_under_it_and_keys_its_parameter_file():
+    from ccc_bringup.launcher import recorder_command
+    from ccc_bringup.suite import namespace_arguments
+    from ccc_common.config import node_parameters
+
+    assert namespace_arguments("") == namespace_arguments("/") == []
+    expected = ["-r", "__ns:=/stage2", "-r", "/clock:=/stage2/clock"]
+    assert namespace_arguments("stage2") == namespace_arguments("/stage2/") == expected
+    for spec in SUITE:
+        argv = command_line(spec, {"use_sim_time": True}, namespace="stage2")
+        assert argv[-6:] == ["-p", "use_sim_time:=true", *expected]
+        # rcl matches a section `ccc_controller:` only to /ccc_controller: the file is re-keyed
+        params = Path(argv[argv.index("--params-file") + 1])
+        assert list(yaml.safe_load(params.read_text())) == [f"/stage2/{spec.executable}"]
+        shipped = node_parameters(spec.params_path(), spec.executable)
+        assert node_parameters(params, f"stage2/{spec.executable}") == shipped
+        root = command_line(spec)
+        assert root[root.index("--params-file") + 1] == str(spec.params_path())
+        assert "-r" not in root
+    recorder = recorder_command("out/bag", namespace="stage2")
+    ros_args = recorder.index("--ros-args")
+    assert recorder[ros_args:] == [
+        "--ros-args",
+        "-p",
+        "output:=out/bag",
+        *expected,
+    ]
+
+
+def test_start_suite_and_the_cli_pass_the_namespace(monkeypatch):
+    from ccc_bringup import launcher
+
+    started = []
+
+    def fake_start_process(name, argv, env=None, echo=True):
+        started.append((name, argv))
+        return name
+
+    monkeypatch.setattr(launcher, "start_process", fake_start_process)
+    launcher.start_suite(lockstep=True, record="out/bag", namespace="/stage2")
+    names = [f"stage2/{spec.executable}" for spec in SUITE]
+    assert [name for name, _ in started] == ["stage2/bag_recorder", *names]
+    remaps = ["-r", "__ns:=/stage2", "-r", "/clock:=/stage2/clock"]
+    assert all(argv[-4:] == remaps for _, argv in started)
+    namespaces = []
+    monkeypatch.setattr(
+        launcher,
+        "start_suite",
+        lambda *args, **kwargs: namespaces.append(kwargs["namespace"]) or [],
+    )
+    monkeypatch.setattr(launcher.signal, "signal", lambda *args: None)
+    monkeypatch.setattr(launcher, "stop_all", lambda processes: None)
+    monkeypatch.setattr(launcher.threading.Event, "is_set", lambda self: True)  # stop at once
+    assert launcher.main(["--namespace", "stage2"]) == 0 and namespaces == ["stage2"]
+
+
+def test_the_launch_file_declares_the_namespace_and_needs_no_bag_library():
+    source = (Path(__file__).resolve().parents[1] / "launch" / "ccc_suite.launch.py").read_text()
+    assert '"namespace", default_value=""' in source and "namespace=namespace or None" in source
+    assert "topics.CLOCK" in source and "ccc_tools" not in source and "rosbags" not in source

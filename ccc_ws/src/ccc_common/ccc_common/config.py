@@ -1,17 +1,20 @@
-"""Finding and reading the shipped ``config/*.yaml`` files: the one config locator (ROS-free).
+# SPDX-License-Identifier: Apache-2.0
+"""
+Finding and reading the shipped ``config/*.yaml`` files: the one config locator (ROS-free).
 
 The same files serve ``--ros-args --params-file`` and the ROS-free tools (offline experiment,
 tuning), so there is one copy of every setting. One search order everywhere: beside the imported
-package (a source checkout, or what ``--symlink-install`` links to: the files that belong to the code
-that runs), then ``<prefix>/share/<package>/config`` for every prefix on ``AMENT_PREFIX_PATH``, then
-``sys.prefix`` (a plain pip install).
+package (a source checkout, or what ``--symlink-install`` links to: the files that belong to the
+code that runs), then ``<prefix>/share/<package>/config`` for every prefix on
+``AMENT_PREFIX_PATH``, then ``sys.prefix`` (a plain pip install).
 """
+
 from __future__ import annotations
 
 import importlib.util
 import os
-import sys
 from pathlib import Path
+import sys
 from typing import Any
 
 import yaml
@@ -23,7 +26,9 @@ def config_candidates(package: str, name: str) -> list[Path]:
     spec = importlib.util.find_spec(package)
     if spec is not None and spec.origin is not None:
         candidates.append(Path(spec.origin).resolve().parents[1] / "config" / name)
-    prefixes = [prefix for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if prefix]
+    prefixes = [
+        prefix for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if prefix
+    ]
     prefixes.append(sys.prefix)
     candidates += [Path(prefix) / "share" / package / "config" / name for prefix in prefixes]
     return candidates
@@ -35,8 +40,10 @@ def config_file(package: str, name: str) -> Path:
     for candidate in candidates:
         if candidate.is_file():
             return candidate
-    raise FileNotFoundError(f"config/{name} of package {package} not found; looked in: "
-                            + ", ".join(str(c) for c in candidates))
+    raise FileNotFoundError(
+        f"config/{name} of package {package} not found; looked in: "
+        + ", ".join(str(c) for c in candidates)
+    )
 
 
 def node_parameters(path: Path | str, node_name: str) -> dict[str, Any]:
@@ -47,7 +54,10 @@ def node_parameters(path: Path | str, node_name: str) -> dict[str, Any]:
     except (OSError, yaml.YAMLError) as exc:
         raise ValueError(f"cannot read parameter file {path}: {exc}") from exc
     if not isinstance(document, dict):
-        raise ValueError(f"{path}: expected a mapping '<node name>: ros__parameters: ...', got {type(document).__name__}")
+        raise ValueError(
+            f"{path}: expected a mapping '<node name>: ros__parameters: ...', got "
+            f"{type(document).__name__}"
+        )
     merged: dict[str, Any] = {}
     for key in ("/**", node_name, "/" + node_name):
         section = document.get(key)
@@ -58,5 +68,8 @@ def node_parameters(path: Path | str, node_name: str) -> dict[str, Any]:
             raise ValueError(f"{path}: section '{key}' has no 'ros__parameters' mapping")
         merged.update(params)
     if not merged:
-        raise ValueError(f"{path}: no parameters for node '{node_name}' (sections found: {', '.join(map(str, document))})")
+        raise ValueError(
+            f"{path}: no parameters for node '{node_name}' (sections found: "
+            f"{', '.join(map(str, document))})"
+        )
     return merged

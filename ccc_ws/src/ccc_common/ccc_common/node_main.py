@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """The Jazzy ``main`` pattern every ccc node uses, and the executor it spins with."""
+
 from __future__ import annotations
 
 import sys
@@ -10,9 +12,14 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 
-def run(node_factory: Callable[[], Node], args: Optional[list[str]] = None,
-        spin: Optional[Callable[[Node], None]] = None, name: str = "node") -> int:
-    """Init, spin until Ctrl-C or external shutdown, always clean up.
+def run(
+    node_factory: Callable[[], Node],
+    args: Optional[list[str]] = None,
+    spin: Optional[Callable[[Node], None]] = None,
+    name: str = "node",
+) -> int:
+    """
+    Init, spin until Ctrl-C or external shutdown, always clean up.
 
     Returns the process exit code: 1 when the node cannot start because of its parameters (the
     reason in one line on stderr, no traceback), else 0.
@@ -40,7 +47,8 @@ def run(node_factory: Callable[[], Node], args: Optional[list[str]] = None,
 
 
 def spin_events(node: Node) -> None:
-    """Spin with rclpy's EventsExecutor (measured ~2x the default executor's message rate here).
+    """
+    Spin with rclpy's EventsExecutor (measured ~2x the default executor's message rate here).
 
     ``EventsExecutor.spin()`` without a timeout hangs in the PyPI wheels (100 % CPU, no callbacks),
     so spin in bounded slices instead.

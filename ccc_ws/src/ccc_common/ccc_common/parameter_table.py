@@ -1,19 +1,23 @@
-"""One table per node of its ROS parameters: the single source of declarations, file checks and docs.
+# SPDX-License-Identifier: Apache-2.0
+"""
+One table per node of its ROS parameters: the single source of declarations, file checks and docs.
 
 In the spirit of generate_parameter_library's YAML (not available as a wheel here): each
 :class:`ParameterSpec` names one parameter with its default (which fixes its type), unit, range,
 choices, description and whether it is read-only. The node declares from it
 (:func:`ccc_common.ros_parameters.declare_table`), the ROS-free tools read parameter files through
 it (:func:`with_defaults`), tests check every shipped ``config/*.yaml`` against it
-(:func:`file_problems`) and ``docs/interfaces.md``'s tables are generated from it (:func:`markdown_table`).
+(:func:`file_problems`) and ``docs/interfaces.md``'s tables are generated from it
+(:func:`markdown_table`).
 
 ROS-free.
 """
+
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+import math
 from typing import Any, Optional, Union
 
 ParameterValue = Union[bool, int, float, str, tuple[str, ...]]
@@ -24,7 +28,11 @@ BUILTIN_PARAMETERS = ("use_sim_time",)
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One ROS parameter. ``default`` fixes the type (bool, int, float, str, or a tuple of str: a string array)."""
+    """
+    One ROS parameter.
+
+    ``default`` fixes the type (bool, int, float, str, or a tuple of str: a string array).
+    """
 
     name: str
     default: ParameterValue
@@ -65,15 +73,20 @@ class ParameterSpec:
         if isinstance(value, float) and not math.isfinite(value):
             return f"{self.name}={value!r}: must be finite"
         if self.low is not None and self.high is not None and not self.low <= value <= self.high:
-            return f"{self.name}={value!r}: outside [{self.low:g}, {self.high:g}] {self.unit}".rstrip()
+            low, high = _number(self.low, self.default), _number(self.high, self.default)
+            return f"{self.name}={value!r}: outside [{low}, {high}] {self.unit}".rstrip()
         if self.choices and value not in self.choices:
             return f"{self.name}={value!r}: use one of {', '.join(self.choices)}"
         return None
 
 
 def same_type(default: ParameterValue, value: Any) -> bool:
-    """ROS parameter typing: bool is not an integer; an integer is accepted where a double is expected
-    only as a file value (YAML writes 1 for 1.0), which rclpy converts on load."""
+    """
+    ROS parameter typing.
+
+    Bool is not an integer; an integer is accepted where a double is expected only as a file value
+    (YAML writes 1 for 1.0), which rclpy converts on load.
+    """
     if isinstance(default, bool) or isinstance(value, bool):
         return isinstance(default, bool) and isinstance(value, bool)
     if isinstance(default, float):
@@ -104,42 +117,68 @@ def writable(table: ParameterTable) -> list[str]:
 
 
 def file_problems(table: ParameterTable, values: Mapping[str, Any], node: str) -> list[str]:
-    """Everything wrong with one node's section of a parameter file: unknown names, wrong types, out of range."""
+    """
+    Everything wrong with one node's section of a parameter file.
+
+    Unknown names, wrong types, out of range.
+    """
     specs = by_name(table)
-    problems = [f"{node}: unknown parameter '{name}' (known: {', '.join(specs)})"
-                for name in values if name not in specs and name not in BUILTIN_PARAMETERS]
-    problems += [f"{node}: {problem}" for name, value in values.items() if name in specs
-                 for problem in [specs[name].problem(value)] if problem]
+    problems = [
+        f"{node}: unknown parameter '{name}' (known: {', '.join(specs)})"
+        for name in values
+        if name not in specs and name not in BUILTIN_PARAMETERS
+    ]
+    problems += [
+        f"{node}: {problem}"
+        for name, value in values.items()
+        if name in specs
+        for problem in [specs[name].problem(value)]
+        if problem
+    ]
     return problems
 
 
 def with_defaults(table: ParameterTable, values: Mapping[str, Any], node: str) -> dict[str, Any]:
-    """A parameter-file section completed with the table's defaults; any problem is a ValueError."""
+    """
+    A parameter-file section completed with the table's defaults.
+
+    Any problem is a ValueError.
+    """
     problems = file_problems(table, values, node)
     if problems:
         raise ValueError("; ".join(problems))
     merged = defaults(table)
     merged.update({name: value for name, value in values.items() if name in merged})
-    for spec in table:  # as rclpy does on load: a YAML integer where a double is declared becomes a double
+    for spec in (
+        table
+    ):  # as rclpy does on load: a YAML integer where a double is declared becomes a double
         if isinstance(spec.default, float):
             merged[spec.name] = float(merged[spec.name])
     return merged
 
 
 def markdown_table(table: ParameterTable) -> str:
-    """The node's parameter table as docs/interfaces.md shows it (generated, then checked by a test)."""
-    rows = ["| name | type | default | unit | range / choices | read-only | description |",
-            "| --- | --- | --- | --- | --- | --- | --- |"]
+    """
+    The node's parameter table as docs/interfaces.md shows it (generated.
+
+    Checked by a test).
+    """
+    rows = [
+        "| name | type | default | unit | range / choices | read-only | description |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for spec in table:
         if spec.choices:
             allowed = ", ".join(spec.choices)
         elif spec.low is not None:
-            allowed = f"{spec.low:g} .. {spec.high:g}"
+            allowed = f"{_number(spec.low, spec.default)} .. {_number(spec.high, spec.default)}"
         else:
             allowed = ""
         default = _markdown_value(spec.default)
-        rows.append(f"| `{spec.name}` | {spec.type_name} | {default} | {spec.unit} | {allowed} | "
-                    f"{'yes' if spec.read_only else ''} | {spec.description} |")
+        rows.append(
+            f"| `{spec.name}` | {spec.type_name} | {default} | {spec.unit} | {allowed} | "
+            f"{'yes' if spec.read_only else ''} | {spec.description} |"
+        )
     return "\n".join(rows)
 
 
@@ -147,13 +186,20 @@ def _markdown_value(value: ParameterValue) -> str:
     if isinstance(value, bool):
         return "`true`" if value else "`false`"
     if isinstance(value, str):
-        return f"`\"{value}\"`" if value == "" else f"`{value}`"
+        return f'`"{value}"`' if value == "" else f"`{value}`"
     if isinstance(value, tuple):
         return "`[" + ", ".join(value) + "]`"
     return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
 
 
-def per_axis(stem: str, default: ParameterValue, description: str, **kwargs: Any) -> Iterable[ParameterSpec]:
+def per_axis(
+    stem: str, default: ParameterValue, description: str, **kwargs: Any
+) -> Iterable[ParameterSpec]:
     """``<stem>_x`` and ``<stem>_y`` with the same default, unit and range."""
     for axis in "xy":
         yield ParameterSpec(f"{stem}_{axis}", default, f"{description}, {axis}", **kwargs)
+
+
+def _number(value: float, default: ParameterValue) -> str:
+    """A range end as the parameter's type shows it: integers in full, doubles in %g."""
+    return str(int(value)) if isinstance(default, int) else f"{value:g}"

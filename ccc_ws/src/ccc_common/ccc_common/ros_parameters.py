@@ -1,48 +1,70 @@
-"""Declaring a node's parameter table with descriptors, and validated, atomically applied parameter sets."""
+# SPDX-License-Identifier: Apache-2.0
+"""A node's parameter table: declared with descriptors, changed in validated atomic sets."""
+
 from __future__ import annotations
 
 from typing import Any, Callable, Mapping, Optional, Sequence
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ccc_common.parameter_table import ParameterSpec, ParameterTable, names
+from ccc_common.parameter_table import names, ParameterSpec, ParameterTable
 
 Validator = Callable[[Mapping[str, Any]], Optional[str]]
 Applier = Callable[[Mapping[str, Any]], None]
 
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
-    """Description with units, the range (``FloatingPointRange(step=0.0)``: any value inside), read-only."""
+    """
+    Description with units, the range (``FloatingPointRange(step=0.0)``.
+
+    Any value inside), read-only.
+    """
     result = ParameterDescriptor(description=spec.full_description, read_only=spec.read_only)
     if spec.choices:
         result.additional_constraints = "one of: " + ", ".join(spec.choices)
     if spec.low is not None and spec.high is not None:
         if isinstance(spec.default, int):
-            result.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+            result.integer_range = [
+                IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)
+            ]
         else:
-            result.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
-                                                              to_value=float(spec.high), step=0.0)]
+            result.floating_point_range = [
+                FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)
+            ]
     return result
 
 
 def declare_table(node: Node, table: ParameterTable) -> dict[str, Any]:
-    """Declare every parameter of ``table`` (values from the parameter file or ``-p`` override win)."""
-    return {spec.name: node.declare_parameter(spec.name, spec.ros_default, descriptor(spec)).value for spec in table}
+    """Declare every parameter of ``table`` (parameter file or ``-p`` override values win)."""
+    return {
+        spec.name: node.declare_parameter(spec.name, spec.ros_default, descriptor(spec)).value
+        for spec in table
+    }
 
 
 def parameter_values(node: Node, parameter_names: Sequence[str]) -> dict[str, Any]:
     return {name: node.get_parameter(name).value for name in parameter_names}
 
 
-def install_validated_parameters(node: Node, table: ParameterTable, validate: Validator, apply: Applier) -> None:
-    """Reject a parameter set with ``SetParametersResult(successful=False, reason=...)`` when ``validate``
-    finds the merged result (current values updated by the whole request, so x and y set together are
-    checked together) invalid; apply accepted sets in the post-set callback.
+def install_validated_parameters(
+    node: Node, table: ParameterTable, validate: Validator, apply: Applier
+) -> None:
+    """
+    Validate parameter sets atomically; apply accepted sets in the post-set callback.
 
-    The descriptor ranges are enforced by rclpy before this runs; ``validate`` adds what ranges cannot
-    say (NaN, crossed limits, stability bounds).
+    A set is rejected with ``SetParametersResult(successful=False, reason=...)`` when ``validate``
+    finds the merged result (current values updated by the whole request, so x and y set together
+    are checked together) invalid.
+
+    The descriptor ranges are enforced by rclpy before this runs; ``validate`` adds what ranges
+    cannot say (NaN, crossed limits, stability bounds).
     """
     watched = names(table)
     watched_set = set(watched)

@@ -1,11 +1,15 @@
-"""Every topic name of the suite, in one table (ROS-free).
-
-Names are relative, so a whole suite runs under a namespace (``--ros-args -r __ns:=/stage2`` on each
-node, ``namespace:=stage2`` in the launch file, ``--namespace stage2`` in the pip-only bring-up) beside
-another one in the same ROS domain. ``/clock`` is absolute because rclpy's time source subscribes to
-it; a namespaced lockstep suite remaps it (:func:`clock_remap`). ``/diagnostics`` is absolute, the
-aggregator's topic; each status names its node's fully qualified name, so suites stay apart there.
+# SPDX-License-Identifier: Apache-2.0
 """
+Every topic name of the suite, in one table (ROS-free).
+
+Names are relative, so a whole suite runs under a namespace (``--ros-args -r __ns:=/stage2`` on
+each node, ``namespace:=stage2`` in the launch file, ``--namespace stage2`` in the pip-only
+bring-up) beside another one in the same ROS domain. ``/clock`` is absolute because rclpy's time
+source subscribes to it; a namespaced lockstep suite remaps it (:func:`clock_remap`).
+``/diagnostics`` is absolute, the aggregator's topic; each status names its node's fully qualified
+name, so suites stay apart there.
+"""
+
 from __future__ import annotations
 
 POSITION = "stage/position"
@@ -22,12 +26,28 @@ DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 
 #: What a run's bag holds (the recorder's default and the README's ``ros2 bag record`` list).
-RECORDED = (PATH, PATH_DESCRIPTION, REFERENCE, SETPOINT, POSITION, TRUE_POSITION, COMMAND,
-            TRACKING_ERROR, CONTOUR_ERROR, CONTROLLER_CONFIG, DIAGNOSTICS, CLOCK)
+RECORDED = (
+    PATH,
+    PATH_DESCRIPTION,
+    REFERENCE,
+    SETPOINT,
+    POSITION,
+    TRUE_POSITION,
+    COMMAND,
+    TRACKING_ERROR,
+    CONTOUR_ERROR,
+    CONTROLLER_CONFIG,
+    DIAGNOSTICS,
+    CLOCK,
+)
 
 
 def normalize_namespace(namespace: str) -> str:
-    """``stage2``, ``/stage2`` or ``/stage2/`` -> ``/stage2``; empty -> ``""`` (the root namespace)."""
+    """
+    ``stage2``, ``/stage2`` or ``/stage2/`` -> ``/stage2``.
+
+    Empty -> ``""`` (the root namespace).
+    """
     stripped = namespace.strip().strip("/")
     return "/" + stripped if stripped else ""
 
@@ -40,6 +60,10 @@ def resolve(name: str, namespace: str = "") -> str:
 
 
 def clock_remap(namespace: str) -> list[str]:
-    """``--ros-args`` remap of ``/clock`` into the namespace (a lockstep suite's private simulated time)."""
+    """
+    ``--ros-args`` remap of ``/clock`` into the namespace.
+
+    That is a lockstep suite's private simulated time.
+    """
     ns = normalize_namespace(namespace)
     return ["-r", f"{CLOCK}:={ns}{CLOCK}"] if ns else []

@@ -1,4 +1,5 @@
-"""``ccc_controller``: the cross-coupling contour controller as a ROS 2 node (docs/interfaces.md).
+"""
+``ccc_controller``: the cross-coupling contour controller as a ROS 2 node (docs/interfaces.md).
 
 Per measurement on ``/stage/position`` it looks up the reference at the measurement's stamp (the
 path at time t for a sample taken at time t), runs one step of the ROS-free law
@@ -6,19 +7,20 @@ path at time t for a sample taken at time t), runs one step of the ROS-free law
 stamped with the measurement's stamp, plus ``/ccc/tracking_error`` and ``/ccc/contour_error``.
 
 Every gain is a parameter; a change is validated as a whole (x and y set atomically are checked
-together), rejected with a reason when invalid, and applied bumplessly at the next sample.
-Under ``use_sim_time`` (lockstep) a measurement whose reference has not arrived yet is held until it
-has, so a run never depends on message timing; in real time the last command is held instead.
+together), rejected with a reason when invalid, and applied bumplessly at the next sample. Under
+``use_sim_time`` (lockstep) a measurement whose reference has not arrived yet is held until it has,
+so a run never depends on message timing; in real time the last command is held instead.
 """
+
 from __future__ import annotations
 
-import sys
 import json
+import sys
 from typing import Any, Mapping, Optional
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
@@ -29,14 +31,21 @@ from ccc_common import qos, topics
 from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_controller.law import CrossCouplingController
-from ccc_controller.parameters import (LAW_PARAMETERS, LAW_TABLE, NODE_NAME, TABLE, config_and_gains_from_parameters,
-                                       validate_controller_parameters)
+from ccc_controller.parameters import (
+    config_and_gains_from_parameters,
+    LAW_PARAMETERS,
+    LAW_TABLE,
+    NODE_NAME,
+    TABLE,
+    validate_controller_parameters,
+)
 from ccc_paths.reference import NS_PER_S, ReferenceBuffer, sample_count, sample_times_ns
 from ccc_paths.reference_codec import reference_from_message
 
 
-
-def vector_message(stamp: Any, frame_id: str, x: float, y: float, z: float = 0.0) -> Vector3Stamped:
+def vector_message(
+    stamp: Any, frame_id: str, x: float, y: float, z: float = 0.0
+) -> Vector3Stamped:
     msg = Vector3Stamped()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
@@ -45,6 +54,8 @@ def vector_message(stamp: Any, frame_id: str, x: float, y: float, z: float = 0.0
 
 
 class ControllerNode(Node):
+    """The ``ccc_controller`` node: one law step per measurement (see the module docstring)."""
+
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         declared = declare_table(self, TABLE)
@@ -53,15 +64,20 @@ class ControllerNode(Node):
         self.lockstep = bool(self.get_parameter("use_sim_time").value)
         values = parameter_values(self, LAW_PARAMETERS)
         dt = 1.0 / self.control_rate
-        # checked against dt too (tracking_time_constant >= dt): a change that passed without it would be
-        # accepted by ros2 param set and then make config_and_gains_from_parameters raise in the post-set callback
+        # checked against dt too (tracking_time_constant >= dt): a change that passed without it
+        # would be accepted by ros2 param set and then make config_and_gains_from_parameters raise
+        # in the post-set callback
         reason = validate_controller_parameters(values, dt)
         if reason:
             raise ValueError(f"invalid ccc_controller parameters: {reason}")
         config, gains = config_and_gains_from_parameters(values, dt)
         self.law = CrossCouplingController(config, gains)
-        install_validated_parameters(self, LAW_TABLE, lambda merged: validate_controller_parameters(merged, dt),
-                                     self._apply_parameters)
+        install_validated_parameters(
+            self,
+            LAW_TABLE,
+            lambda merged: validate_controller_parameters(merged, dt),
+            self._apply_parameters,
+        )
 
         self.reference = ReferenceBuffer()
         self._pending: Optional[PointStamped] = None
@@ -70,15 +86,27 @@ class ControllerNode(Node):
         self.counts = {"samples": 0, "rejected_samples": 0, "held_no_reference": 0}
 
         self._command_pub = self.create_publisher(Vector3Stamped, topics.COMMAND, qos.STREAM)
-        self._tracking_pub = self.create_publisher(Vector3Stamped, topics.TRACKING_ERROR, qos.STREAM)
+        self._tracking_pub = self.create_publisher(
+            Vector3Stamped, topics.TRACKING_ERROR, qos.STREAM
+        )
         self._contour_pub = self.create_publisher(Vector3Stamped, topics.CONTOUR_ERROR, qos.STREAM)
         self._config_pub = self.create_publisher(String, topics.CONTROLLER_CONFIG, qos.LATCHED)
-        self.create_subscription(MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference, qos.REFERENCE)
-        self.create_subscription(String, topics.PATH_DESCRIPTION, self._on_description, qos.LATCHED)
-        self.create_subscription(PointStamped, topics.POSITION, self._on_position,
-                                 qos.STREAM if self.lockstep else qos.LATEST)
+        self.create_subscription(
+            MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference, qos.REFERENCE
+        )
+        self.create_subscription(
+            String, topics.PATH_DESCRIPTION, self._on_description, qos.LATCHED
+        )
+        self.create_subscription(
+            PointStamped,
+            topics.POSITION,
+            self._on_position,
+            qos.STREAM if self.lockstep else qos.LATEST,
+        )
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(
+            1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self._publish_config(values)
 
     # parameters -------------------------------------------------------------------------------
@@ -87,17 +115,23 @@ class ControllerNode(Node):
         self.law.set_config(config)
         self.law.set_gains(gains)
         self._publish_config(values)
-        self.get_logger().info("parameters applied: " + ", ".join(f"{k}={values[k]}" for k in LAW_PARAMETERS))
+        self.get_logger().info(
+            "parameters applied: " + ", ".join(f"{k}={values[k]}" for k in LAW_PARAMETERS)
+        )
 
     def _publish_config(self, values: Mapping[str, Any]) -> None:
-        document = dict(values, control_rate=self.control_rate, stamp_ns=self.get_clock().now().nanoseconds)
+        document = dict(
+            values, control_rate=self.control_rate, stamp_ns=self.get_clock().now().nanoseconds
+        )
         self._config_pub.publish(String(data=json.dumps(document)))
 
     # reference --------------------------------------------------------------------------------
     def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
         if not msg.points:
             return
-        self.reference.insert(Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg))
+        self.reference.insert(
+            Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg)
+        )
         self._retry_pending()
 
     def _on_description(self, msg: String) -> None:
@@ -106,10 +140,14 @@ class ControllerNode(Node):
             t0_ns, rate = int(description["t0_ns"]), float(description["sample_rate"])
             duration = sum(float(s["duration"]) for s in description["segments"])
         except (ValueError, KeyError, TypeError) as exc:
-            self.get_logger().error(f"ignoring malformed /ccc/path_description ({exc}); the path's end is unknown, "
-                                    "so the controller holds the last reference it received")
+            self.get_logger().error(
+                f"ignoring malformed /ccc/path_description ({exc}); the path's end is unknown, "
+                "so the controller holds the last reference it received"
+            )
             return
-        self.reference.set_end(t0_ns, int(sample_times_ns(t0_ns, rate, sample_count(duration, rate))[-1]))
+        self.reference.set_end(
+            t0_ns, int(sample_times_ns(t0_ns, rate, sample_count(duration, rate))[-1])
+        )
         self._retry_pending()
 
     def _retry_pending(self) -> None:
@@ -121,7 +159,9 @@ class ControllerNode(Node):
     def _on_position(self, msg: PointStamped) -> None:
         t_ns = Time.from_msg(msg.header.stamp).nanoseconds
         if self._last_answer is not None and self._last_answer[0] == t_ns:
-            self._command_pub.publish(self._last_answer[1])  # a retransmitted sample: answer again, step once
+            self._command_pub.publish(
+                self._last_answer[1]
+            )  # a retransmitted sample: answer again, step once
             return
         ref = self.reference.lookup(t_ns)
         if ref is None:
@@ -133,27 +173,45 @@ class ControllerNode(Node):
             return
         measured = np.array([msg.point.x, msg.point.y])
         try:
-            out = self.law.step(ref.position[0], ref.velocity[0], ref.tangent[0], ref.curvature[0], measured)
+            out = self.law.step(
+                ref.position[0], ref.velocity[0], ref.tangent[0], ref.curvature[0], measured
+            )
         except ValueError as exc:
             self.counts["rejected_samples"] += 1
-            self.get_logger().warning(f"sample at t={t_ns / NS_PER_S:.6f} s refused, holding the last command: {exc}",
-                                      throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                f"sample at t={t_ns / NS_PER_S:.6f} s refused, holding the last command: {exc}",
+                throttle_duration_sec=1.0,
+            )
             self._publish_command(msg, t_ns, self._hold_command)
             return
         self.counts["samples"] += 1
         self._hold_command = np.asarray(out.command, dtype=float).reshape(2)
         self._publish_command(msg, t_ns, self._hold_command)
         error, contour = np.reshape(out.error, 2), np.reshape(out.contour.vector, 2)
-        self._tracking_pub.publish(vector_message(msg.header.stamp, self.frame_id, error[0], error[1]))
-        self._contour_pub.publish(vector_message(msg.header.stamp, self.frame_id, contour[0], contour[1],
-                                                 float(np.reshape(out.contour.signed, -1)[0])))
+        self._tracking_pub.publish(
+            vector_message(msg.header.stamp, self.frame_id, error[0], error[1])
+        )
+        self._contour_pub.publish(
+            vector_message(
+                msg.header.stamp,
+                self.frame_id,
+                contour[0],
+                contour[1],
+                float(np.reshape(out.contour.signed, -1)[0]),
+            )
+        )
 
     def _publish_diagnostics(self) -> None:
         """1 Hz: samples answered, refused (non-finite) and held for want of a reference."""
-        status = DiagnosticStatus(name="ccc_controller: law", hardware_id="ccc_controller")
+        # /diagnostics is shared by every suite in the domain: the full node name tells them apart
+        status = DiagnosticStatus(
+            name=f"{self.get_fully_qualified_name()}: law", hardware_id="ccc_controller"
+        )
         if self.counts["rejected_samples"]:
             status.level = DiagnosticStatus.WARN
-            status.message = "non-finite samples were refused (last command held); check the sensor chain"
+            status.message = (
+                "non-finite samples were refused (last command held); check the sensor chain"
+            )
         elif self.reference.samples is None:
             status.level, status.message = DiagnosticStatus.OK, "waiting for /ccc/reference"
         else:

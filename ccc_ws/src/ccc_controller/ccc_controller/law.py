@@ -1,40 +1,52 @@
-"""Discrete PI + cross-coupling control law, eq. (15) of Jywe et al. (2006), vectorised over gain sets.
+# SPDX-License-Identifier: Apache-2.0
+"""
+Discrete PI + cross-coupling control law, eq. (15) of Jywe et al.
 
-Per axis ``i`` (x, y), with the axial error ``e = P - A`` (m) and the contour-error vector ``eps_vec``
-(m, ``ccc_controller.contour``), eq. (15) with the cross-coupling compensator made a PI on the contour
-error (the abstract: the cross-coupling controller "uses the PI controller to compensate the contour
-error"; docs/controller.md, "Cross-coupling PI") reads
+(2006), vectorised over gain sets.
+
+Per axis ``i`` (x, y), with the axial error ``e = P - A`` (m) and the contour-error vector
+``eps_vec`` (m, ``ccc_controller.contour``), eq. (15) with the cross-coupling compensator made a PI
+on the contour error (the abstract: the cross-coupling controller "uses the PI controller to
+compensate the contour error"; docs/controller.md, "Cross-coupling PI") reads
 
     V_i = (Kp_i + Ki_i / s) e_i + (Kd_i + Kci_i / s) eps_i          (V of amplifier input)
 
-where ``Kd`` is the paper's *cross-coupling* gain (not a derivative gain); ``Kci = 0`` is eq. (15) as
-printed. One sample ``k`` of period ``dt`` (docs/architecture.md: measure, compute, hold) is
+where ``Kd`` is the paper's *cross-coupling* gain (not a derivative gain); ``Kci = 0`` is eq. (15)
+as printed. One sample ``k`` of period ``dt`` (docs/architecture.md: measure, compute, hold) is
 
-    u_ff,k  = kpos * P_k + kvel * dP/dt_k                                   (static inverse plant, V)
-    I_k     = I_{k-1} + dt * (ki * e_k + kci * eps_k)                        (backward Euler, one integrator)
-    v_k     = u_ff,k + kp * e_k + I_k + kd * eps_k                           (unsaturated, V)
-    u_k     = min(max(v_k, u_min), u_max)                                    (amplifier input range)
-    I_k    += dt / Tt * (u_k - v_k)             only for back-calculation anti-windup
+    u_ff,k  = kpos * P_k + kvel * dP/dt_k                                   (static inverse plant,
+    V) I_k     = I_{k-1} + dt * (ki * e_k + kci * eps_k)                        (backward Euler,
+    one integrator) v_k     = u_ff,k + kp * e_k + I_k + kd * eps_k
+    (unsaturated, V) u_k     = min(max(v_k, u_min), u_max)
+    (amplifier input range) I_k    += dt / Tt * (u_k - v_k)             only for back-calculation
+    anti-windup
 
-The ``kd`` and ``kci`` terms exist only with ``cross_coupling``. The integrator holds the integral of
-``ki e + kci eps`` (V), not of ``e``, so a change of ``ki`` or ``kci`` acts on future errors only
-(bumpless by construction); the other gains are made bumpless by ``set_gains`` / ``set_config`` (see
-there). Gains are per axis ``(2,)`` or batched ``(B, 2)`` (B gain sets evaluated in one step, no Python
-loop over the batch). Units: ``kp``, ``kd``, ``kpos`` in V/m, ``ki``, ``kci`` in V/(m s), ``kvel`` in V/(m/s).
+The ``kd`` and ``kci`` terms exist only with ``cross_coupling``. The integrator holds the integral
+of ``ki e + kci eps`` (V), not of ``e``, so a change of ``ki`` or ``kci`` acts on future errors
+only (bumpless by construction); the other gains are made bumpless by ``set_gains`` /
+``set_config`` (see there). Gains are per axis ``(2,)`` or batched ``(B, 2)`` (B gain sets
+evaluated in one step, no Python loop over the batch). Units: ``kp``, ``kd``, ``kpos`` in V/m,
+``ki``, ``kci`` in V/(m s), ``kvel`` in V/(m/s).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from numbers import Real
-from typing import Final, Literal, get_args
+from typing import Final, get_args, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ccc_common.amplifier import DEFAULT_COMMAND_MAX_V, DEFAULT_COMMAND_MIN_V
-from ccc_controller.contour import ESTIMATORS, ContourError, along_normal, check_unit_tangent, signed_contour_error
+from ccc_controller.contour import (
+    along_normal,
+    check_unit_tangent,
+    ContourError,
+    ESTIMATORS,
+    signed_contour_error,
+)
 from ccc_controller.validation import (
     validate_feedforward,
     validate_gains,
@@ -51,13 +63,13 @@ ANTI_WINDUP_MODES: Final[tuple[str, ...]] = get_args(AntiWindup)
 DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES: Final[float] = 5.0
 """Default back-calculation time constant ``Tt = 5 dt``.
 
-The discrete back-calculation removes the fraction ``dt / Tt`` of the saturation excess ``v - u`` per
-sample, so with a constant drive the excess decays as ``(1 - dt/Tt)^k``. ``dt/Tt = 1`` is deadbeat
-(the integrator is reset in one sample, which lets one noisy sample at the limit reset it), ``> 1``
-overshoots. ``Tt = 5 dt`` unwinds with a 5-sample time constant (5 ms at 1 kHz) while averaging
-the excess over several samples, and stays below the integral time ``Ti = kp / ki`` (Astrom &
-Hagglund: ``Tt`` below ``Ti``, else the integrator unwinds slower than it winds) for every ``Ti`` longer
-than 5 samples; a shorter ``Ti`` would make the discrete PI ring by itself.
+The discrete back-calculation removes the fraction ``dt / Tt`` of the saturation excess ``v - u``
+per sample, so with a constant drive the excess decays as ``(1 - dt/Tt)^k``. ``dt/Tt = 1`` is
+deadbeat (the integrator is reset in one sample, which lets one noisy sample at the limit reset
+it), ``> 1`` overshoots. ``Tt = 5 dt`` unwinds with a 5-sample time constant (5 ms at 1 kHz) while
+averaging the excess over several samples, and stays below the integral time ``Ti = kp / ki``
+(Astrom & Hagglund: ``Tt`` below ``Ti``, else the integrator unwinds slower than it winds) for
+every ``Ti`` longer than 5 samples; a shorter ``Ti`` would make the discrete PI ring by itself.
 """
 
 
@@ -69,11 +81,14 @@ def _read_only(value: ArrayLike) -> FloatArray:
 
 @dataclass(frozen=True, eq=False)
 class Gains:
-    """Gains of eq. (15) per axis, shape ``(2,)`` or batched ``(B, 2)``; stored as read-only float arrays.
+    """
+    Gains of eq. (15) per axis, shape ``(2,)`` or batched ``(B, 2)``.
+
+    Stored as read-only float arrays.
 
     ``kp`` V/m (proportional on ``e``), ``ki`` V/(m s) (integral of ``e``), ``kd`` V/m: the paper's
-    cross-coupling gain on ``eps_vec``; ``kci`` V/(m s): the cross-coupling integral gain (integral of
-    ``eps_vec``), default 0 = eq. (15) as printed. Finite and >= 0 (``ValueError`` otherwise).
+    cross-coupling gain on ``eps_vec``; ``kci`` V/(m s): the cross-coupling integral gain (integral
+    of ``eps_vec``), default 0 = eq. (15) as printed. Finite and >= 0 (``ValueError`` otherwise).
     """
 
     kp: ArrayLike
@@ -99,19 +114,24 @@ class Gains:
 
 @dataclass(frozen=True, eq=False)
 class ControllerConfig:
-    """Everything of the law except the gains; per-axis fields are stored as read-only ``(2,)`` arrays.
+    """
+    Everything of the law except the gains.
 
-    ``dt`` s (> 0): sample period, fixed for a run. ``cross_coupling``: False drops the ``kd`` and ``kci``
-    terms (PI alone). ``estimator``: one of ``contour.ESTIMATORS``. ``u_min``, ``u_max`` V: command limits inside
-    the amplifier input range (``ccc_common.amplifier``). ``anti_windup``: ``"none"``,
-    ``"conditional_integration"`` (no integration while saturated and the integral would push further out) or
-    ``"back_calculation"`` (Astrom & Hagglund, time constant ``tracking_time_constant`` s, default
-    ``DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES * dt``). ``ff_velocity_gain`` V/(m/s) and
-    ``ff_position_gain`` V/m: ``u_ff = ff_position_gain * P + ff_velocity_gain * dP/dt``.
-    ``u_initial`` V: the output at start, with the stage at rest (see ``CrossCouplingController.reset``).
+    Per-axis fields are stored as read-only ``(2,)`` arrays.
 
-    ``tracking_time_constant=None`` resolves to the default at construction and the field then holds
-    that number, so ``dataclasses.replace(config, dt=...)`` keeps it (and rejects it if below the new dt).
+    ``dt`` s (> 0): sample period, fixed for a run. ``cross_coupling``: False drops the ``kd`` and
+    ``kci`` terms (PI alone). ``estimator``: one of ``contour.ESTIMATORS``. ``u_min``, ``u_max`` V:
+    command limits inside the amplifier input range (``ccc_common.amplifier``). ``anti_windup``:
+    ``"none"``, ``"conditional_integration"`` (no integration while saturated and the integral
+    would push further out) or ``"back_calculation"`` (Astrom & Hagglund, time constant
+    ``tracking_time_constant`` s, default ``DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES * dt``).
+    ``ff_velocity_gain`` V/(m/s) and ``ff_position_gain`` V/m: ``u_ff = ff_position_gain * P +
+    ff_velocity_gain * dP/dt``. ``u_initial`` V: the output at start, with the stage at rest (see
+    ``CrossCouplingController.reset``).
+
+    ``tracking_time_constant=None`` resolves to the default at construction and the field then
+    holds that number, so ``dataclasses.replace(config, dt=...)`` keeps it (and rejects it if below
+    the new dt).
     """
 
     dt: float
@@ -126,27 +146,44 @@ class ControllerConfig:
     u_initial: ArrayLike = (0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if isinstance(self.dt, bool) or not isinstance(self.dt, Real) or not math.isfinite(self.dt) or self.dt <= 0:
+        if (
+            isinstance(self.dt, bool)
+            or not isinstance(self.dt, Real)
+            or not math.isfinite(self.dt)
+            or self.dt <= 0
+        ):
             raise ValueError(f"dt must be a finite sample period > 0 s; got {self.dt!r}")
         if not isinstance(self.cross_coupling, bool):
             raise ValueError(f"cross_coupling must be a bool; got {self.cross_coupling!r}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {self.estimator!r}; choose one of {ESTIMATORS}")
         if self.anti_windup not in ANTI_WINDUP_MODES:
-            raise ValueError(f"unknown anti_windup {self.anti_windup!r}; choose one of {ANTI_WINDUP_MODES}")
+            raise ValueError(
+                f"unknown anti_windup {self.anti_windup!r}; choose one of {ANTI_WINDUP_MODES}"
+            )
         if self.tracking_time_constant is None:
-            object.__setattr__(self, "tracking_time_constant", DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES * float(self.dt))
-        elif isinstance(self.tracking_time_constant, bool) or not isinstance(self.tracking_time_constant, Real):
-            raise ValueError(f"tracking_time_constant must be a number in s; got {self.tracking_time_constant!r}")
+            object.__setattr__(
+                self,
+                "tracking_time_constant",
+                DEFAULT_TRACKING_TIME_CONSTANT_SAMPLES * float(self.dt),
+            )
+        elif isinstance(self.tracking_time_constant, bool) or not isinstance(
+            self.tracking_time_constant, Real
+        ):
+            raise ValueError(
+                "tracking_time_constant must be a number in s; got "
+                f"{self.tracking_time_constant!r}"
+            )
+        tracking_time_constant = float(self.tracking_time_constant)  # type: ignore[arg-type]
         problem = (
-            validate_tracking_time_constant(float(self.tracking_time_constant), float(self.dt))  # type: ignore[arg-type]
+            validate_tracking_time_constant(tracking_time_constant, float(self.dt))
             or validate_limits(self.u_min, self.u_max)
             or validate_feedforward(self.ff_velocity_gain, self.ff_position_gain)
         )
         if problem is not None:
             raise ValueError(problem)
         object.__setattr__(self, "dt", float(self.dt))
-        object.__setattr__(self, "tracking_time_constant", float(self.tracking_time_constant))  # type: ignore[arg-type]
+        object.__setattr__(self, "tracking_time_constant", tracking_time_constant)
         for name in ("u_min", "u_max", "ff_velocity_gain", "ff_position_gain"):
             object.__setattr__(self, name, _read_only(getattr(self, name)))
         u_initial = _read_only(self.u_initial)
@@ -159,7 +196,9 @@ class ControllerConfig:
         return bool(np.any(self.ff_velocity_gain) or np.any(self.ff_position_gain))
 
 
-def _check_initial_output(u_initial: FloatArray, shape: tuple[int, ...], u_min: FloatArray, u_max: FloatArray) -> None:
+def _check_initial_output(
+    u_initial: FloatArray, shape: tuple[int, ...], u_min: FloatArray, u_max: FloatArray
+) -> None:
     if u_initial.shape not in ((2,), shape):
         raise ValueError(f"u_initial must have shape (2,) or {shape}; got {u_initial.shape}")
     if not np.isfinite(u_initial).all():
@@ -173,11 +212,12 @@ def _check_initial_output(u_initial: FloatArray, shape: tuple[int, ...], u_min: 
 
 @dataclass(frozen=True, eq=False)
 class ControlOutput:
-    """Result of one step; shapes ``(2,)`` (unbatched) or ``(B, 2)``; the arrays are read-only.
+    """
+    Result of one step; shapes ``(2,)`` (unbatched) or ``(B, 2)``; the arrays are read-only.
 
-    ``command`` V: saturated amplifier input to hold for the next period. ``unsaturated`` V: ``v_k``
-    before the limits. ``error`` m: ``e = P - A``. ``contour``: the estimated contour error (m).
-    ``saturated``: per axis, True where ``command != unsaturated``.
+    ``command`` V: saturated amplifier input to hold for the next period. ``unsaturated`` V:
+    ``v_k`` before the limits. ``error`` m: ``e = P - A``. ``contour``: the estimated contour error
+    (m). ``saturated``: per axis, True where ``command != unsaturated``.
     """
 
     command: FloatArray
@@ -189,7 +229,11 @@ class ControlOutput:
 
 @dataclass(frozen=True, eq=False)
 class ControllerState:
-    """Diagnostic snapshot: ``integrator`` V (shape of the command), ``samples`` stepped since the last reset."""
+    """
+    Diagnostic snapshot.
+
+    ``integrator`` V (shape of the command), ``samples`` stepped since the last reset.
+    """
 
     integrator: FloatArray
     samples: int
@@ -197,7 +241,7 @@ class ControllerState:
 
 @dataclass(frozen=True, eq=False)
 class _Sample:
-    """The inputs of the last accepted step, kept to evaluate the law's terms again after a change."""
+    """The inputs of the last accepted step, kept to evaluate the terms again after a change."""
 
     reference: FloatArray
     reference_velocity: FloatArray
@@ -208,11 +252,13 @@ class _Sample:
 
 @dataclass(frozen=True, eq=False)
 class _Coefficients:
-    """Gains and limits repeated to the full ``(B, 2)`` batch shape.
+    """
+    Gains and limits repeated to the full ``(B, 2)`` batch shape.
 
-    numpy broadcasting a ``(2,)`` operand over ``(B, 2)`` runs its inner loop over the axis of length
-    2, about 10x slower than an elementwise product of two contiguous ``(B, 2)`` arrays; repeating the
-    per-axis values once per change keeps ``step()`` at a few microseconds per operation.
+    numpy broadcasting a ``(2,)`` operand over ``(B, 2)`` runs its inner loop over the axis of
+    length 2, about 10x slower than an elementwise product of two contiguous ``(B, 2)`` arrays;
+    repeating the per-axis values once per change keeps ``step()`` at a few microseconds per
+    operation.
     """
 
     kp: FloatArray
@@ -234,7 +280,8 @@ def _full(value: FloatArray, shape: tuple[int, int]) -> FloatArray:
 
 def _coefficients(config: ControllerConfig, gains: Gains, shape: tuple[int, int]) -> _Coefficients:
     ki_dt = np.asarray(gains.ki) * config.dt
-    # None (not zeros) when the kci term is absent, so kci = 0 runs exactly the old law at the old cost.
+    # None (not zeros) when the kci term is absent, so kci = 0 runs exactly the old law at the old
+    # cost.
     integrates_contour = config.cross_coupling and bool(np.any(gains.kci))
     return _Coefficients(
         kp=_full(np.asarray(gains.kp), shape),
@@ -243,17 +290,25 @@ def _coefficients(config: ControllerConfig, gains: Gains, shape: tuple[int, int]
         kci_dt=_full(np.asarray(gains.kci) * config.dt, shape) if integrates_contour else None,
         u_min=_full(np.asarray(config.u_min), shape),
         u_max=_full(np.asarray(config.u_max), shape),
-        ff_position_gain=_full(np.asarray(config.ff_position_gain), shape) if config.has_feedforward else None,
-        ff_velocity_gain=_full(np.asarray(config.ff_velocity_gain), shape) if config.has_feedforward else None,
+        ff_position_gain=_full(np.asarray(config.ff_position_gain), shape)
+        if config.has_feedforward
+        else None,
+        ff_velocity_gain=_full(np.asarray(config.ff_velocity_gain), shape)
+        if config.has_feedforward
+        else None,
     )
 
 
 def _law_terms(
     estimator: str, coefficients: _Coefficients, sample: _Sample
 ) -> tuple[FloatArray, ContourError, FloatArray | None]:
-    """Non-integral part of ``v_k``: ``kp e + kd eps + u_ff`` (V; the kd term only with cross-coupling).
+    """
+    Non-integral part of ``v_k``.
 
-    Also returns the contour error and ``u_ff = kpos P + kvel dP/dt`` (None when both feed-forward gains are 0).
+    ``kp e + kd eps + u_ff`` (V; the kd term only with cross-coupling).
+
+    Also returns the contour error and ``u_ff = kpos P + kvel dP/dt`` (None when both feed-forward
+    gains are 0).
     """
     error = sample.error
     tangent = sample.tangent
@@ -267,26 +322,34 @@ def _law_terms(
     feedforward = None
     if coefficients.ff_position_gain is not None and coefficients.ff_velocity_gain is not None:
         shape = coefficients.kp.shape
+        reference = _full(sample.reference, shape)  # type: ignore[arg-type]
+        reference_velocity = _full(sample.reference_velocity, shape)  # type: ignore[arg-type]
         feedforward = (
-            coefficients.ff_position_gain * _full(sample.reference, shape)  # type: ignore[arg-type]
-            + coefficients.ff_velocity_gain * _full(sample.reference_velocity, shape)  # type: ignore[arg-type]
+            coefficients.ff_position_gain * reference
+            + coefficients.ff_velocity_gain * reference_velocity
         )
         terms += feedforward
     return terms, contour, feedforward
 
 
 class CrossCouplingController:
-    """Eq. (15) in discrete time for one gain set (``batch=None``, arrays ``(2,)``) or B of them (``(B, 2)``).
+    """
+    Eq. (15) in discrete time, for one gain set or a batch of B of them.
 
-    ``batch`` defaults to the gains' batch size; unbatched gains with ``batch=B`` run B copies of one
-    gain set (e.g. B different plants). See the module docstring for the discretisation.
+    One gain set (``batch=None``) works on arrays ``(2,)``, B of them on arrays ``(B, 2)``.
+
+    ``batch`` defaults to the gains' batch size; unbatched gains with ``batch=B`` run B copies of
+    one gain set (e.g. B different plants). See the module docstring for the discretisation.
     """
 
     def __init__(self, config: ControllerConfig, gains: Gains, batch: int | None = None) -> None:
-        if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
+        if batch is not None and (
+            isinstance(batch, bool) or not isinstance(batch, int) or batch < 1
+        ):
             raise ValueError(f"batch must be a positive int or None; got {batch!r}")
         self._unbatched = batch is None and gains.batch is None
-        self._batch: int = 1 if self._unbatched else (batch if batch is not None else gains.batch)  # type: ignore[assignment]
+        size = batch if batch is not None else gains.batch
+        self._batch: int = 1 if self._unbatched else size  # type: ignore[assignment]
         self._shape: tuple[int, int] = (self._batch, 2)
         self._check_gains_batch(gains)
         self._config = config
@@ -314,14 +377,19 @@ class CrossCouplingController:
     @property
     def state(self) -> ControllerState:
         """The integrator ``I_k`` (V, copy) and the number of samples since the last reset."""
-        return ControllerState(integrator=self._unbatch(self._integrator.copy()), samples=self._samples)
+        return ControllerState(
+            integrator=self._unbatch(self._integrator.copy()), samples=self._samples
+        )
 
     def _check_gains_batch(self, gains: Gains) -> None:
         if self._unbatched and gains.batch is not None:
-            raise ValueError("this controller is unbatched; give (2,) gains or build a batched controller")
+            raise ValueError(
+                "this controller is unbatched; give (2,) gains or build a batched controller"
+            )
         if gains.batch is not None and gains.batch != self._batch:
             raise ValueError(
-                f"gains are batched for B = {gains.batch} but the controller runs B = {self._batch}; "
+                f"gains are batched for B = {gains.batch} but the controller runs B = "
+                f"{self._batch}; "
                 "give (2,) gains or (B, 2) with the controller's B"
             )
 
@@ -329,22 +397,31 @@ class CrossCouplingController:
         return array[0, ...] if self._unbatched else array
 
     def reset(self, u_initial: ArrayLike | None = None) -> None:
-        """Forget all history; the next output starts from ``u_initial`` V (default ``config.u_initial``).
-
-        Bumpless start: the stage is taken to be at rest under ``u_initial``, so the first step sets the
-        integrator to ``u_initial - u_ff,0``; with a zero first error the first command is ``u_initial``
-        (feed-forward included), and the integrator then carries what the feed-forward does not explain.
-        ``u_initial`` has shape ``(2,)`` or the batch's ``(B, 2)`` and must lie within the limits.
         """
-        initial = self._config.u_initial if u_initial is None else np.asarray(u_initial, dtype=np.float64)
-        _check_initial_output(initial, self._shape, self._config.u_min, self._config.u_max)  # type: ignore[arg-type]
+        Forget all history.
+
+        The next output starts from ``u_initial`` V (default ``config.u_initial``).
+
+        Bumpless start: the stage is taken to be at rest under ``u_initial``, so the first step
+        sets the integrator to ``u_initial - u_ff,0``; with a zero first error the first command is
+        ``u_initial`` (feed-forward included), and the integrator then carries what the
+        feed-forward does not explain. ``u_initial`` has shape ``(2,)`` or the batch's ``(B, 2)``
+        and must lie within the limits.
+        """
+        initial = (
+            self._config.u_initial
+            if u_initial is None
+            else np.asarray(u_initial, dtype=np.float64)
+        )
+        u_min, u_max = self._config.u_min, self._config.u_max
+        _check_initial_output(initial, self._shape, u_min, u_max)  # type: ignore[arg-type]
         self._integrator = _full(initial, self._shape).copy()  # type: ignore[arg-type]
         self._last = None
         self._awaiting_first_sample = True
         self._samples = 0
 
     def _absorb_change(self, estimator: str, coefficients: _Coefficients) -> None:
-        """Bumpless transfer: ``I <- I + T_old - T_new``, both terms evaluated at the last sample."""
+        """Bumpless transfer: ``I <- I + T_old - T_new``, both terms taken at the last sample."""
         if self._last is None:
             return
         old_terms, _, _ = _law_terms(self._config.estimator, self._coefficients, self._last)
@@ -352,13 +429,15 @@ class CrossCouplingController:
         self._integrator = self._integrator + (old_terms - new_terms)
 
     def set_gains(self, gains: Gains) -> None:
-        """Switch to ``gains`` from the next step, bumplessly.
+        """
+        Switch to ``gains`` from the next step, bumplessly.
 
-        With ``T = kp e + kd eps (+ u_ff)`` at the last sample, the integrator absorbs
-        ``I <- I + T_old - T_new``, so the next unsaturated output equals the one the old gains would have
-        given for the same next error, except for ``(kp_new - kp_old) (e_{k+1} - e_k)`` and the same
-        for ``kd``: the new gains act on the change of error only. ``ki`` and ``kci`` need no correction
-        (the integrator holds ``sum dt (ki e + kci eps)``, so only future errors see the new values).
+        With ``T = kp e + kd eps (+ u_ff)`` at the last sample, the integrator absorbs ``I <- I +
+        T_old - T_new``, so the next unsaturated output equals the one the old gains would have
+        given for the same next error, except for ``(kp_new - kp_old) (e_{k+1} - e_k)`` and the
+        same for ``kd``: the new gains act on the change of error only. ``ki`` and ``kci`` need no
+        correction (the integrator holds ``sum dt (ki e + kci eps)``, so only future errors see the
+        new values).
         """
         self._check_gains_batch(gains)
         coefficients = _coefficients(self._config, gains, self._shape)
@@ -367,11 +446,13 @@ class CrossCouplingController:
         self._coefficients = coefficients
 
     def set_config(self, config: ControllerConfig) -> None:
-        """Switch to ``config`` from the next step, bumplessly (cross-coupling on/off, estimator, feed-forward).
+        """
+        Switch to ``config`` from the next step, bumplessly.
 
-        As in ``set_gains``: ``I <- I + T_old - T_new`` with ``T = kp e + kd eps + u_ff`` evaluated at the
-        last sample under each configuration. New limits, anti-windup mode and ``dt`` apply from the next
-        step; ``config.u_initial`` only at the next ``reset()``.
+        That covers cross-coupling on/off, the estimator and the feed-forward. As in ``set_gains``:
+        ``I <- I + T_old - T_new`` with ``T = kp e + kd eps + u_ff`` evaluated at the last sample
+        under each configuration. New limits, anti-windup mode and ``dt`` apply from the next step;
+        ``config.u_initial`` only at the next ``reset()``.
         """
         coefficients = _coefficients(config, self._gains, self._shape)
         self._absorb_change(config.estimator, coefficients)
@@ -382,18 +463,28 @@ class CrossCouplingController:
         array = np.asarray(value, dtype=np.float64)
         if array.shape != (2,) and array.shape != self._shape:
             expected = "(2,)" if self._unbatched else f"(2,) or {self._shape}"
-            raise ValueError(f"{name} must have shape {expected}; got {array.shape}. Sample rejected, state unchanged")
+            raise ValueError(
+                f"{name} must have shape {expected}; got {array.shape}. Sample rejected, state "
+                "unchanged"
+            )
         if not np.isfinite(array).all():
-            raise ValueError(f"{name} contains NaN or inf; sample rejected, controller state unchanged")
+            raise ValueError(
+                f"{name} contains NaN or inf; sample rejected, controller state unchanged"
+            )
         return array
 
     def _scalars(self, name: str, value: ArrayLike) -> FloatArray:
         array = np.asarray(value, dtype=np.float64)
         if array.shape != () and array.shape != self._shape[:1]:
             expected = "() (a scalar)" if self._unbatched else f"() or ({self._batch},)"
-            raise ValueError(f"{name} must have shape {expected}; got {array.shape}. Sample rejected, state unchanged")
+            raise ValueError(
+                f"{name} must have shape {expected}; got {array.shape}. Sample rejected, state "
+                "unchanged"
+            )
         if not np.isfinite(array).all():
-            raise ValueError(f"{name} contains NaN or inf; sample rejected, controller state unchanged")
+            raise ValueError(
+                f"{name} contains NaN or inf; sample rejected, controller state unchanged"
+            )
         return array
 
     def step(
@@ -404,13 +495,16 @@ class CrossCouplingController:
         curvature: ArrayLike,
         measured: ArrayLike,
     ) -> ControlOutput:
-        """One control sample: ``u_k`` from the reference ``P_k`` (m), ``dP/dt`` (m/s), the unit tangent and signed
+        """
+        One control sample.
+
+        ``u_k`` from the reference ``P_k`` (m), ``dP/dt`` (m/s), the unit tangent and signed
         curvature (1/m) at ``P_k``, and the measured position ``A_k`` (m).
 
-        Point inputs have shape ``(2,)`` or ``(B, 2)`` (a ``(2,)`` input is shared by the batch), the
-        curvature ``()`` or ``(B,)``. A non-finite or mis-shaped input (or a tangent that is not a unit
-        vector) raises ``ValueError`` naming it and leaves the state untouched, so the caller can hold
-        the last command.
+        Point inputs have shape ``(2,)`` or ``(B, 2)`` (a ``(2,)`` input is shared by the batch),
+        the curvature ``()`` or ``(B,)``. A non-finite or mis-shaped input (or a tangent that is
+        not a unit vector) raises ``ValueError`` naming it and leaves the state untouched, so the
+        caller can hold the last command.
         """
         shape = self._shape
         sample_reference = self._vectors("reference", reference)
@@ -452,10 +546,13 @@ class CrossCouplingController:
             if winding.any():
                 integrator = np.where(winding, integrator_before, integrator)
                 unsaturated = terms + integrator
-                command = np.minimum(np.maximum(unsaturated, coefficients.u_min), coefficients.u_max)
+                command = np.minimum(
+                    np.maximum(unsaturated, coefficients.u_min), coefficients.u_max
+                )
                 excess = unsaturated - command
         elif config.anti_windup == "back_calculation":
-            integrator -= (config.dt / config.tracking_time_constant) * excess  # type: ignore[operator]
+            fraction = config.dt / config.tracking_time_constant  # type: ignore[operator]
+            integrator -= fraction * excess
 
         self._integrator = integrator
         self._last = sample
@@ -468,6 +565,8 @@ class CrossCouplingController:
             command=self._unbatch(command),
             unsaturated=self._unbatch(unsaturated),
             error=self._unbatch(error),
-            contour=ContourError(vector=self._unbatch(contour.vector), signed=self._unbatch(contour.signed)),
+            contour=ContourError(
+                vector=self._unbatch(contour.vector), signed=self._unbatch(contour.signed)
+            ),
             saturated=self._unbatch(saturated),
         )

@@ -1,12 +1,15 @@
-"""The controller node's parameter table and its mapping onto the law (ROS-free).
+# SPDX-License-Identifier: Apache-2.0
+"""
+The controller node's parameter table and its mapping onto the law (ROS-free).
 
 :data:`TABLE` is the one declaration of every ``ccc_controller`` parameter: the node declares it,
-``config/controller.yaml`` is checked against it, the offline tools complete parameter files from it
-and docs/interfaces.md's table is generated from it. The defaults are the tuned gains
+``config/controller.yaml`` is checked against it, the offline tools complete parameter files from
+it and docs/interfaces.md's table is generated from it. The defaults are the tuned gains
 (docs/results.md; ``python -m ccc_tools.tuning``): axial integral action at 1/6 of its stability
-limit (ki*g = 30 1/s with g = 6e-6 m/V) and the cross-coupling PI on the contour error
-(kd*g = 0.01, kci*g = 30 1/s).
+limit (ki*g = 30 1/s with g = 6e-6 m/V) and the cross-coupling PI on the contour error (kd*g =
+0.01, kci*g = 30 1/s).
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -14,41 +17,84 @@ from typing import Any
 
 import numpy as np
 
-from ccc_common.amplifier import (AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V, DEFAULT_COMMAND_MAX_V,
-                                  DEFAULT_COMMAND_MIN_V)
-from ccc_common.parameter_table import ParameterSpec, ParameterTable, by_name, per_axis
+from ccc_common.amplifier import (
+    AMPLIFIER_INPUT_MAX_V,
+    AMPLIFIER_INPUT_MIN_V,
+    DEFAULT_COMMAND_MAX_V,
+    DEFAULT_COMMAND_MIN_V,
+)
+from ccc_common.parameter_table import by_name, ParameterSpec, ParameterTable, per_axis
 from ccc_common.parameter_table import with_defaults as table_with_defaults
 from ccc_controller.contour import ESTIMATORS
 from ccc_controller.law import ANTI_WINDUP_MODES, ControllerConfig, Gains
-from ccc_controller.validation import (validate_feedforward, validate_gains, validate_limits,
-                                       validate_tracking_time_constant)
+from ccc_controller.validation import (
+    validate_feedforward,
+    validate_gains,
+    validate_limits,
+    validate_tracking_time_constant,
+)
 
 NODE_NAME = "ccc_controller"
 GAIN_LIMIT = 1e12  # descriptor range only; validate_controller_parameters checks the physics
 RATE_RANGE_HZ = (100.0, 50000.0)
-_GAIN = dict(low=0.0, high=GAIN_LIMIT)
-_COMMAND = dict(unit="V", low=AMPLIFIER_INPUT_MIN_V, high=AMPLIFIER_INPUT_MAX_V)
+_GAIN = {"low": 0.0, "high": GAIN_LIMIT}
+_COMMAND = {"unit": "V", "low": AMPLIFIER_INPUT_MIN_V, "high": AMPLIFIER_INPUT_MAX_V}
 
 TABLE: ParameterTable = (
     *per_axis("kp", 0.0, "proportional gain on the axial error e", unit="V/m", **_GAIN),
     *per_axis("ki", 5.0e6, "integral gain on the axial error e", unit="V/(m s)", **_GAIN),
-    *per_axis("kd", 1666.67, "cross-coupling gain on the contour-error component eps (the paper's Kd, "
-              "not a derivative gain)", unit="V/m", **_GAIN),
-    *per_axis("kci", 5.0e6, "cross-coupling integral gain on eps; 0 = the paper's eq. (15)",
-              unit="V/(m s)", **_GAIN),
+    *per_axis(
+        "kd",
+        1666.67,
+        "cross-coupling gain on the contour-error component eps (the paper's Kd, "
+        "not a derivative gain)",
+        unit="V/m",
+        **_GAIN,
+    ),
+    *per_axis(
+        "kci",
+        5.0e6,
+        "cross-coupling integral gain on eps; 0 = the paper's eq. (15)",
+        unit="V/(m s)",
+        **_GAIN,
+    ),
     ParameterSpec("cross_coupling", True, "true: PI + cross-coupling (eq. 15); false: PI alone"),
-    ParameterSpec("estimator", "linear", "contour-error estimator: linear (eqs. 13-14), circle (eq. 1), "
-                  "curvature (2nd order)", choices=ESTIMATORS),
-    ParameterSpec("anti_windup", "back_calculation", "integrator anti-windup", choices=ANTI_WINDUP_MODES),
-    ParameterSpec("tracking_time_constant", 0.005, "back-calculation anti-windup time constant Tt", unit="s",
-                  low=1e-6, high=100.0),
+    ParameterSpec(
+        "estimator",
+        "linear",
+        "contour-error estimator: linear (eqs. 13-14), circle (eq. 1), curvature (2nd order)",
+        choices=ESTIMATORS,
+    ),
+    ParameterSpec(
+        "anti_windup", "back_calculation", "integrator anti-windup", choices=ANTI_WINDUP_MODES
+    ),
+    ParameterSpec(
+        "tracking_time_constant",
+        0.005,
+        "back-calculation anti-windup time constant Tt",
+        unit="s",
+        low=1e-6,
+        high=100.0,
+    ),
     *per_axis("u_min", DEFAULT_COMMAND_MIN_V, "lowest amplifier input command", **_COMMAND),
     *per_axis("u_max", DEFAULT_COMMAND_MAX_V, "highest amplifier input command", **_COMMAND),
     *per_axis("ff_velocity_gain", 0.0, "velocity feed-forward", unit="V/(m/s)", **_GAIN),
-    *per_axis("ff_position_gain", 0.0, "static feed-forward of the reference position", unit="V/m", **_GAIN),
-    ParameterSpec("control_rate", 1000.0, "sample rate of stage/position; sets the law's dt; must equal "
-                  "stage_driver's control_rate", unit="Hz", low=RATE_RANGE_HZ[0], high=RATE_RANGE_HZ[1],
-                  read_only=True),
+    *per_axis(
+        "ff_position_gain",
+        0.0,
+        "static feed-forward of the reference position",
+        unit="V/m",
+        **_GAIN,
+    ),
+    ParameterSpec(
+        "control_rate",
+        1000.0,
+        "sample rate of stage/position; sets the law's dt; must equal stage_driver's control_rate",
+        unit="Hz",
+        low=RATE_RANGE_HZ[0],
+        high=RATE_RANGE_HZ[1],
+        read_only=True,
+    ),
     ParameterSpec("frame_id", "stage", "frame of the published error vectors", read_only=True),
 )
 
@@ -58,7 +104,11 @@ LAW_PARAMETERS: tuple[str, ...] = tuple(spec.name for spec in LAW_TABLE)
 
 
 def with_defaults(values: Mapping[str, Any]) -> dict[str, Any]:
-    """Complete a ``ccc_controller`` parameter-file section with the table's defaults (problems: ValueError)."""
+    """
+    Complete a ``ccc_controller`` parameter-file section with the table's defaults (problems.
+
+    ValueError).
+    """
     return table_with_defaults(TABLE, values, NODE_NAME)
 
 
@@ -66,13 +116,16 @@ def _axis_pair(params: Mapping[str, object], stem: str) -> tuple[float, float]:
     return float(params[f"{stem}_x"]), float(params[f"{stem}_y"])  # type: ignore[arg-type]
 
 
-def validate_controller_parameters(params: Mapping[str, object], dt: float | None = None) -> str | None:
-    """Check the node's law parameters (``LAW_PARAMETERS``); return the reason or None.
+def validate_controller_parameters(
+    params: Mapping[str, object], dt: float | None = None
+) -> str | None:
+    """
+    Check the node's law parameters (``LAW_PARAMETERS``); return the reason or None.
 
-    Every law parameter must be present (other names, such as read-only ones, are ignored); types and
-    choices come from :data:`TABLE` (an int is accepted for a float, a bool or a string is not); then
-    the physics: gains >= 0 and finite, limits ordered and inside the amplifier input range,
-    feed-forward, and with ``dt`` (s) the tracking time constant against the sample period.
+    Every law parameter must be present (other names, such as read-only ones, are ignored); types
+    and choices come from :data:`TABLE` (an int is accepted for a float, a bool or a string is
+    not); then the physics: gains >= 0 and finite, limits ordered and inside the amplifier input
+    range, feed-forward, and with ``dt`` (s) the tracking time constant against the sample period.
     """
     missing = [name for name in LAW_PARAMETERS if name not in params]
     if missing:
@@ -84,17 +137,23 @@ def validate_controller_parameters(params: Mapping[str, object], dt: float | Non
         if problem:
             return problem
     problem = validate_gains(
-        _axis_pair(params, "kp"), _axis_pair(params, "ki"), _axis_pair(params, "kd"), _axis_pair(params, "kci")
+        _axis_pair(params, "kp"),
+        _axis_pair(params, "ki"),
+        _axis_pair(params, "kd"),
+        _axis_pair(params, "kci"),
     )
     if problem is not None:
         return problem
     problem = validate_limits(_axis_pair(params, "u_min"), _axis_pair(params, "u_max"))
     if problem is not None:
         return problem
-    problem = validate_feedforward(_axis_pair(params, "ff_velocity_gain"), _axis_pair(params, "ff_position_gain"))
+    problem = validate_feedforward(
+        _axis_pair(params, "ff_velocity_gain"), _axis_pair(params, "ff_position_gain")
+    )
     if problem is not None:
         return problem
-    return validate_tracking_time_constant(float(params["tracking_time_constant"]), dt)  # type: ignore[arg-type]
+    tracking_time_constant = float(params["tracking_time_constant"])  # type: ignore[arg-type]
+    return validate_tracking_time_constant(tracking_time_constant, dt)
 
 
 def _type_problem(spec: ParameterSpec, value: object) -> str | None:
@@ -110,11 +169,15 @@ def _type_problem(spec: ParameterSpec, value: object) -> str | None:
     return None
 
 
-def config_and_gains_from_parameters(params: Mapping[str, object], dt: float) -> tuple[ControllerConfig, Gains]:
-    """Build the law's ``(ControllerConfig, Gains)`` from the node's flat parameters at sample period ``dt`` (s).
+def config_and_gains_from_parameters(
+    params: Mapping[str, object], dt: float
+) -> tuple[ControllerConfig, Gains]:
+    """
+    Build the law's ``(ControllerConfig, Gains)`` from the node's flat parameters.
 
-    Raises ``ValueError`` with the reason of ``validate_controller_parameters`` when they are rejected.
-    ``u_initial`` is 0 V (amplifier off, the stage at rest) moved into ``[u_min, u_max]``.
+    ``dt`` is the sample period (s). Raises ``ValueError`` with the reason of
+    ``validate_controller_parameters`` when they are rejected. ``u_initial`` is 0 V (amplifier
+    off, the stage at rest) moved into ``[u_min, u_max]``.
     """
     problem = validate_controller_parameters(params, dt)
     if problem is not None:
@@ -143,7 +206,8 @@ def config_and_gains_from_parameters(params: Mapping[str, object], dt: float) ->
 
 
 def parameters_from_config_and_gains(config: ControllerConfig, gains: Gains) -> dict[str, object]:
-    """The node's law parameters (``LAW_PARAMETERS``) of an unbatched ``config`` and ``gains``.
+    """
+    The node's law parameters (``LAW_PARAMETERS``) of an unbatched ``config`` and ``gains``.
 
     Inverse of ``config_and_gains_from_parameters``.
     """

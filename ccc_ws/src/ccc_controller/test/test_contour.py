@@ -1,9 +1,11 @@
-"""Contour-error estimators against exact geometric distances computed by hand.
+# SPDX-License-Identifier: Apache-2.0
+"""
+Contour-error estimators against exact geometric distances computed by hand.
 
 Every test displaces the actual position A from a reference point P on a path by ``e = P - A`` with
 ``|e|`` in {1, 10, 50, 100} nm over all directions (5 deg steps) and compares ``eps_n`` of each
-estimator with the exact signed distance from A to the path (positive when the path lies left of A).
-The circle is the paper's: 800 nm diameter (R = 400 nm).
+estimator with the exact signed distance from A to the path (positive when the path lies left of
+A). The circle is the paper's: 800 nm diameter (R = 400 nm).
 """
 
 from __future__ import annotations
@@ -12,12 +14,12 @@ import numpy as np
 import pytest
 
 from ccc_controller.contour import (
-    ESTIMATORS,
-    ContourError,
     contour_error_circle,
     contour_error_curvature,
     contour_error_linear,
+    ContourError,
     estimate_contour_error,
+    ESTIMATORS,
 )
 
 NM = 1e-9
@@ -41,7 +43,9 @@ def _left_normal(tangent: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("angle_deg", [0.0, 45.0, 117.0, -90.0])
 @pytest.mark.parametrize("size_nm", ERROR_SIZES_NM)
-def test_all_estimators_equal_point_to_line_distance_within_1e_9_nm(angle_deg: float, size_nm: float) -> None:
+def test_all_estimators_equal_point_to_line_distance_within_1e_9_nm(
+    angle_deg: float, size_nm: float
+) -> None:
     angle = np.radians(angle_deg)
     tangent = np.array([np.cos(angle), np.sin(angle)])
     reference = np.array([3.0e-6, -2.0e-6])
@@ -61,10 +65,12 @@ def test_all_estimators_equal_point_to_line_distance_within_1e_9_nm(angle_deg: f
 
 
 def _circle_case(size_nm: float, turn: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-    """P at 64 points of the circle around the origin traversed left (turn=+1) or right (-1).
+    """
+    P at 64 points of the circle around the origin traversed left (turn=+1) or right (-1).
 
     Returns ``error (64, 72, 2)``, ``tangent (64, 1, 2)``, curvature and the exact signed distance
-    ``sign(kappa) (|A - C| - R)`` (eq. 1; moving away from the centre of a left turn is moving right).
+    ``sign(kappa) (|A - C| - R)`` (eq. 1; moving away from the centre of a left turn is moving
+    right).
     """
     phase = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)[:, np.newaxis]
     reference = RADIUS * np.stack((np.cos(phase), np.sin(phase)), axis=-1)
@@ -77,21 +83,28 @@ def _circle_case(size_nm: float, turn: float) -> tuple[np.ndarray, np.ndarray, f
 
 @pytest.mark.parametrize("turn", [1.0, -1.0])
 @pytest.mark.parametrize("size_nm", ERROR_SIZES_NM)
-def test_circle_estimate_is_exact_on_the_circle_within_1e_6_nm(size_nm: float, turn: float) -> None:
+def test_circle_estimate_is_exact_on_the_circle_within_1e_6_nm(
+    size_nm: float, turn: float
+) -> None:
     error, tangent, curvature, exact = _circle_case(size_nm, turn)
     estimate = contour_error_circle(error, tangent, curvature)
     assert np.max(np.abs(estimate.signed - exact)) / NM < 1e-6
-    np.testing.assert_allclose(estimate.vector, estimate.signed[..., np.newaxis] * _left_normal(tangent), atol=1e-24)
+    np.testing.assert_allclose(
+        estimate.vector, estimate.signed[..., np.newaxis] * _left_normal(tangent), atol=1e-24
+    )
 
 
 @pytest.mark.parametrize("turn", [1.0, -1.0])
 @pytest.mark.parametrize("size_nm", ERROR_SIZES_NM)
-def test_linear_estimate_misses_kappa_et2_over_2_on_the_circle(size_nm: float, turn: float) -> None:
+def test_linear_estimate_misses_kappa_et2_over_2_on_the_circle(
+    size_nm: float, turn: float
+) -> None:
     error, tangent, curvature, exact = _circle_case(size_nm, turn)
     along = np.sum(error * tangent, axis=-1)
     miss = exact - contour_error_linear(error, tangent).signed
     size = size_nm * NM
-    # leading term kappa e_t^2 / 2, remainder third order (|kappa^2 e_t^2 e_n / 2| <= 0.19 |e|^3 / R^2)
+    # leading term kappa e_t^2 / 2, remainder third order (|kappa^2 e_t^2 e_n / 2| <= 0.19 |e|^3 /
+    # R^2)
     assert np.max(np.abs(miss - 0.5 * curvature * along**2)) <= 0.21 * size**3 / RADIUS**2
     # worst case e_t = |e|: 0.00125 nm at 1 nm, 12.5 nm at 100 nm
     assert np.max(np.abs(miss)) / NM == pytest.approx(size_nm**2 / (2 * RADIUS / NM), rel=0.01)
@@ -99,7 +112,9 @@ def test_linear_estimate_misses_kappa_et2_over_2_on_the_circle(size_nm: float, t
 
 @pytest.mark.parametrize("turn", [1.0, -1.0])
 @pytest.mark.parametrize("size_nm", ERROR_SIZES_NM)
-def test_curvature_estimate_error_is_third_order_on_the_circle(size_nm: float, turn: float) -> None:
+def test_curvature_estimate_error_is_third_order_on_the_circle(
+    size_nm: float, turn: float
+) -> None:
     error, tangent, curvature, exact = _circle_case(size_nm, turn)
     miss = np.max(np.abs(contour_error_curvature(error, tangent, curvature).signed - exact))
     # leading term -kappa^2 e_t^2 e_n / 2, at most |e|^3 / (3 sqrt(3) R^2) = 0.192 |e|^3 / R^2:
@@ -108,7 +123,7 @@ def test_curvature_estimate_error_is_third_order_on_the_circle(size_nm: float, t
     assert 0.18 * size**3 / RADIUS**2 <= miss <= 0.21 * size**3 / RADIUS**2
 
 
-# ---- generic smooth path: ellipse with semi-axes 600 nm x 400 nm ------------------------------------
+# ---- generic smooth path: ellipse with semi-axes 600 nm x 400 nm -------------------------------
 
 SEMI_X = 600 * NM
 SEMI_Y = 400 * NM
@@ -123,17 +138,25 @@ def _ellipse_derivative(parameter: np.ndarray) -> np.ndarray:
 
 
 def _exact_ellipse_distance(actual: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """Signed distance from A to the counter-clockwise ellipse: brute-force scan of +-0.6 rad around
-    P's parameter, then Newton on ``(X(u) - A) . X'(u) = 0`` to machine precision."""
+    """
+    Signed distance from A to the counter-clockwise ellipse.
+
+    Brute-force scan of +-0.6 rad around P's parameter, then Newton on ``(X(u) - A) . X'(u) = 0``
+    to machine precision.
+    """
     window = start[..., np.newaxis] + np.linspace(-0.6, 0.6, 601)
     squared = np.sum((_ellipse_point(window) - actual[..., np.newaxis, :]) ** 2, axis=-1)
-    parameter = np.take_along_axis(window, np.argmin(squared, axis=-1)[..., np.newaxis], axis=-1)[..., 0]
+    parameter = np.take_along_axis(window, np.argmin(squared, axis=-1)[..., np.newaxis], axis=-1)[
+        ..., 0
+    ]
     for _ in range(8):
         offset = _ellipse_point(parameter) - actual
         first = _ellipse_derivative(parameter)
         second = -_ellipse_point(parameter)
         gradient = np.sum(offset * first, axis=-1)
-        parameter = parameter - gradient / (np.sum(first * first, axis=-1) + np.sum(offset * second, axis=-1))
+        parameter = parameter - gradient / (
+            np.sum(first * first, axis=-1) + np.sum(offset * second, axis=-1)
+        )
     first = _ellipse_derivative(parameter)
     normal = _left_normal(first / np.linalg.norm(first, axis=-1, keepdims=True))
     return np.sum((_ellipse_point(parameter) - actual) * normal, axis=-1)
@@ -149,7 +172,9 @@ def _ellipse_misses() -> dict[tuple[str, float], float]:
     misses = {}
     for size_nm in ERROR_SIZES_NM:
         error = _errors(size_nm, (96,))
-        exact = _exact_ellipse_distance(_ellipse_point(parameter) - error, np.broadcast_to(parameter, error.shape[:-1]))
+        exact = _exact_ellipse_distance(
+            _ellipse_point(parameter) - error, np.broadcast_to(parameter, error.shape[:-1])
+        )
         for method in ESTIMATORS:
             estimate = estimate_contour_error(method, error, tangent, curvature).signed
             misses[(method, size_nm)] = float(np.max(np.abs(estimate - exact)))
@@ -161,19 +186,25 @@ def ellipse_misses() -> dict[tuple[str, float], float]:
     return _ellipse_misses()
 
 
-def test_on_the_ellipse_the_linear_error_is_second_order(ellipse_misses: dict[tuple[str, float], float]) -> None:
+def test_on_the_ellipse_the_linear_error_is_second_order(
+    ellipse_misses: dict[tuple[str, float], float],
+) -> None:
     max_curvature = SEMI_X / SEMI_Y**2  # tightest at the ends of the major axis: a / b^2
     for size_nm in ERROR_SIZES_NM:
         size = size_nm * NM
-        # leading term kappa e_t^2 / 2 at the tightest point (R = 267 nm): 0.0019 nm at 1 nm, 18.7 nm at 100 nm
-        assert ellipse_misses[("linear", size_nm)] == pytest.approx(0.5 * max_curvature * size**2, rel=0.02)
+        # leading term kappa e_t^2 / 2 at the tightest point (R = 267 nm): 0.0019 nm at 1 nm, 18.7
+        # nm at 100 nm
+        assert ellipse_misses[("linear", size_nm)] == pytest.approx(
+            0.5 * max_curvature * size**2, rel=0.02
+        )
 
 
 @pytest.mark.parametrize("method", ["circle", "curvature"])
 def test_on_the_ellipse_the_curved_estimators_are_third_order(
     ellipse_misses: dict[tuple[str, float], float], method: str
 ) -> None:
-    # measured: circle 1.25e-6 / 1.25e-3 / 0.158 / 1.29 nm, curvature 2.95e-6 / 2.97e-3 / 0.386 / 3.22 nm
+    # measured: circle 1.25e-6 / 1.25e-3 / 0.158 / 1.29 nm, curvature 2.95e-6 / 2.97e-3 / 0.386 /
+    # 3.22 nm
     bound_per_cubic_metre = {"circle": 1.5e12, "curvature": 3.5e12}[method]
     for size_nm in ERROR_SIZES_NM:
         assert ellipse_misses[(method, size_nm)] <= bound_per_cubic_metre * (size_nm * NM) ** 3
@@ -184,9 +215,10 @@ def test_on_the_ellipse_the_curved_estimators_are_third_order(
     assert ellipse_misses[(method, 100.0)] < 0.2 * ellipse_misses[("linear", 100.0)]
 
 
-# ---- 90 degree corner: a straight line entering a right-turning circle -------------------------------
-# Line y = 0 for x <= 0 (direction +x), then at Q = (0, 0) the half circle C + R (-cos phi, sin phi),
-# phi in [0, pi], C = (R, 0): its tangent at Q is +y, so the path turns 90 deg left at Q and then right.
+# ---- 90 degree corner: a straight line entering a right-turning circle -------------------------
+# Line y = 0 for x <= 0 (direction +x), then at Q = (0, 0) the half circle C + R (-cos phi, sin
+# phi), phi in [0, pi], C = (R, 0): its tangent at Q is +y, so the path turns 90 deg left at Q and
+# then right.
 
 CORNER_CENTRE = np.array([RADIUS, 0.0])
 
@@ -209,15 +241,21 @@ def _exact_corner_distance(actual: np.ndarray) -> np.ndarray:
 def _corner_case(
     size_nm: float, arc_length: np.ndarray, on_arc: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """P at arc length ``arc_length`` from Q (<= 0 on the line, >= 0 on the arc; Q itself belongs to the
-    segment ``on_arc`` says); returns error, tangent, curvature and the exact signed distance."""
+    """
+    P at arc length ``arc_length`` from Q (<= 0 on the line, >= 0 on the arc.
+
+    Q itself belongs to the segment ``on_arc`` says); returns error, tangent, curvature and the
+    exact signed distance.
+    """
     phase = arc_length / RADIUS
     reference = np.where(
         on_arc[:, np.newaxis],
         CORNER_CENTRE + RADIUS * np.stack((-np.cos(phase), np.sin(phase)), axis=-1),
         np.stack((arc_length, np.zeros_like(arc_length)), axis=-1),
     )
-    tangent = np.where(on_arc[:, np.newaxis], np.stack((np.sin(phase), np.cos(phase)), axis=-1), [1.0, 0.0])
+    tangent = np.where(
+        on_arc[:, np.newaxis], np.stack((np.sin(phase), np.cos(phase)), axis=-1), [1.0, 0.0]
+    )
     curvature = np.where(on_arc, -1.0 / RADIUS, 0.0)
     error = _errors(size_nm, arc_length.shape)
     exact = _exact_corner_distance(reference[:, np.newaxis, :] - error)
@@ -227,16 +265,24 @@ def _corner_case(
 @pytest.mark.parametrize("size_nm", ERROR_SIZES_NM)
 def test_at_the_corner_every_estimate_is_off_by_up_to_1_5_times_the_error(size_nm: float) -> None:
     size = size_nm * NM
-    # P within 3 |e| of the corner on both sides; Q itself twice, with the line's and the arc's tangent
-    arc_length = np.concatenate((np.linspace(-3.0 * size, 0.0, 61), np.linspace(0.0, 3.0 * size, 61)))
+    # P within 3 |e| of the corner on both sides; Q itself twice, with the line's and the arc's
+    # tangent
+    arc_length = np.concatenate(
+        (np.linspace(-3.0 * size, 0.0, 61), np.linspace(0.0, 3.0 * size, 61))
+    )
     on_arc = np.arange(arc_length.size) >= 61
     error, tangent, curvature, exact = _corner_case(size_nm, arc_length, on_arc)
-    # measured worst signed errors: linear sqrt(2)|e| (P = Q with the arc's tangent, A behind Q below the
-    # line: the line is nearest and the two normals differ by 90 deg); circle / curvature 1.415 |e| at
-    # 1 nm growing to 1.47 / 1.48 |e| at 100 nm. |estimate| vs the unsigned distance: up to |e|.
+    # measured worst signed errors: linear sqrt(2)|e| (P = Q with the arc's tangent, A behind Q
+    # below the line: the line is nearest and the two normals differ by 90 deg); circle / curvature
+    # 1.415 |e| at 1 nm growing to 1.47 / 1.48 |e| at 100 nm. |estimate| vs the unsigned distance:
+    # up to |e|.
     bounds = {"linear": np.sqrt(2.0) * 1.0001, "circle": 1.49, "curvature": 1.49}
     # beyond 2 |e| from Q the smooth-path accuracy is back (linear: up to |e|^2 / 2R on the arc)
-    far_bounds_nm = {"linear": 1.001 * size_nm**2 / 800.0, "circle": 1e-6, "curvature": 0.21 * size_nm**3 / 400.0**2}
+    far_bounds_nm = {
+        "linear": 1.001 * size_nm**2 / 800.0,
+        "circle": 1e-6,
+        "curvature": 0.21 * size_nm**3 / 400.0**2,
+    }
     far = np.abs(arc_length) >= 2.0 * size
     for method in ESTIMATORS:
         estimate = estimate_contour_error(method, error, tangent, curvature).signed
@@ -249,7 +295,7 @@ def test_at_the_corner_every_estimate_is_off_by_up_to_1_5_times_the_error(size_n
 # ---- API behaviour --------------------------------------------------------------------------
 
 
-def test_circle_form_reduces_to_linear_at_zero_curvature_and_has_no_cancellation_at_tiny_curvature() -> None:
+def test_circle_form_is_linear_at_zero_curvature_without_cancellation_at_tiny_curvature() -> None:
     tangent = np.array([0.6, 0.8])
     error = np.array([[30e-9, -70e-9], [1e-12, 2e-12]])
     linear = contour_error_linear(error, tangent).signed
@@ -258,7 +304,9 @@ def test_circle_form_reduces_to_linear_at_zero_curvature_and_has_no_cancellation
     curvature = 1e-3
     along = error @ tangent
     expected = linear + 0.5 * curvature * along**2
-    np.testing.assert_allclose(contour_error_circle(error, tangent, curvature).signed, expected, rtol=1e-12)
+    np.testing.assert_allclose(
+        contour_error_circle(error, tangent, curvature).signed, expected, rtol=1e-12
+    )
 
 
 def test_estimates_broadcast_over_batches_and_return_the_vector_along_the_left_normal() -> None:
@@ -274,7 +322,9 @@ def test_estimates_broadcast_over_batches_and_return_the_vector_along_the_left_n
         single = estimate_contour_error(method, error[2, 1], tangent[2, 1], curvature[2, 1])
         assert single.signed.shape == () and single.vector.shape == (2,)
         np.testing.assert_array_equal(batched.signed[2, 1], single.signed)
-        np.testing.assert_allclose(batched.vector, batched.signed[..., np.newaxis] * _left_normal(tangent), atol=1e-24)
+        np.testing.assert_allclose(
+            batched.vector, batched.signed[..., np.newaxis] * _left_normal(tangent), atol=1e-24
+        )
 
 
 @pytest.mark.parametrize(

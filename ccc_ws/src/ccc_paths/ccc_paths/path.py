@@ -1,4 +1,6 @@
-"""Time-parameterised planar paths: line, arc and dwell segments, sampling and exact distance.
+# SPDX-License-Identifier: Apache-2.0
+"""
+Time-parameterised planar paths: line, arc and dwell segments, sampling and exact distance.
 
 Conventions (docs/architecture.md): SI units (m, s, rad), points are the last axis of size 2,
 the tangent is the unit direction of motion, the normal is the tangent rotated by +90 deg and the
@@ -14,10 +16,10 @@ so the path speed is |dP/ds| * (ds/dtau) / T  (m/s).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, Union, get_args
+import math
+from typing import Any, ClassVar, get_args, Literal, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -48,8 +50,13 @@ def point_pair(value: Any, what: str) -> Point:
     except TypeError:
         raise ValueError(f"{what} must be a pair (x, y) of numbers in m, got {value!r}") from None
     if len(components) != 2:
-        raise ValueError(f"{what} must be a pair (x, y) of numbers in m, got {len(components)} values")
-    return (finite_number(components[0], f"{what}[0] (x)"), finite_number(components[1], f"{what}[1] (y)"))
+        raise ValueError(
+            f"{what} must be a pair (x, y) of numbers in m, got {len(components)} values"
+        )
+    return (
+        finite_number(components[0], f"{what}[0] (x)"),
+        finite_number(components[1], f"{what}[1] (y)"),
+    )
 
 
 def positive_number(value: Any, what: str) -> float:
@@ -70,7 +77,8 @@ def _check_profile(profile: Any, ramp_fraction: Any, what: str) -> float:
     ramp = finite_number(ramp_fraction, f"{what}: ramp_fraction")
     if not 0.0 < ramp <= 0.5:
         raise ValueError(
-            f"{what}: ramp_fraction must be in (0, 0.5] (fraction of the duration per blend), got {ramp!r}"
+            f"{what}: ramp_fraction must be in (0, 0.5] (fraction of the duration per blend), got "
+            f"{ramp!r}"
         )
     return ramp
 
@@ -78,7 +86,8 @@ def _check_profile(profile: Any, ramp_fraction: Any, what: str) -> float:
 def profile_progress(
     tau: npt.ArrayLike, profile: Profile, ramp_fraction: npt.ArrayLike = DEFAULT_RAMP_FRACTION
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Normalised arc progress s(tau) and its derivatives ds/dtau, d2s/dtau2 (all dimensionless).
+    """
+    Normalised arc progress s(tau) and its derivatives ds/dtau, d2s/dtau2 (all dimensionless).
 
     tau is clipped to [0, 1]; s(0) = 0, s(1) = 1 for both profiles.
 
@@ -86,16 +95,16 @@ def profile_progress(
 
         s = tau,   ds/dtau = 1,   d2s/dtau2 = 0
 
-    ``smooth`` (cruise at constant speed between two minimum-jerk blends of width r = ramp_fraction,
-    0 < r <= 0.5, at each end; starts and ends at rest with continuous acceleration, the duration
-    is preserved). With the quintic smoothstep h(u) = 10u^3 - 15u^4 + 6u^5, its integral
-    H(u) = 2.5u^4 - 3u^5 + u^6 (H(1) = 1/2), h'(u) = 30u^2 (1 - u)^2, and the cruise speed
+    ``smooth`` (cruise at constant speed between two minimum-jerk blends of width r =
+    ramp_fraction, 0 < r <= 0.5, at each end; starts and ends at rest with continuous acceleration,
+    the duration is preserved). With the quintic smoothstep h(u) = 10u^3 - 15u^4 + 6u^5, its
+    integral H(u) = 2.5u^4 - 3u^5 + u^6 (H(1) = 1/2), h'(u) = 30u^2 (1 - u)^2, and the cruise speed
     V = 1 / (1 - r) (so that the blends plus the cruise cover s = 1):
 
-        tau <= r:         u = tau / r        s = V r H(u)           ds/dtau = V h(u)   d2s/dtau2 = V h'(u) / r
-        r < tau < 1 - r:                     s = V (tau - r / 2)     ds/dtau = V        d2s/dtau2 = 0
-        tau >= 1 - r:     mirror image:      s = 1 - s(1 - tau)     ds/dtau = ds/dtau(1 - tau)
-                                                                    d2s/dtau2 = -d2s/dtau2(1 - tau)
+        tau <= r (u = tau / r):  s = V r H(u)         ds/dtau = V h(u)  d2s/dtau2 = V h'(u) / r
+        r < tau < 1 - r:         s = V (tau - r / 2)  ds/dtau = V       d2s/dtau2 = 0
+        tau >= 1 - r (mirror):   s = 1 - s(1 - tau)   ds/dtau = ds/dtau(1 - tau)
+                                                      d2s/dtau2 = -d2s/dtau2(1 - tau)
 
     ds/dtau and d2s/dtau2 are 0 at tau = 0 and tau = 1 and continuous everywhere (the jerk is not).
     """
@@ -126,7 +135,8 @@ def profile_progress(
 
 @dataclass(frozen=True)
 class LineSegment:
-    """Straight line P(s) = start + s (end - start), s = s(tau) from the speed profile (m).
+    """
+    Straight line P(s) = start + s (end - start), s = s(tau) from the speed profile (m).
 
     Velocity dP/dt = (end - start) (ds/dtau) / T, acceleration (end - start) (d2s/dtau2) / T^2;
     tangent (end - start) / |end - start|, curvature 0.
@@ -146,10 +156,17 @@ class LineSegment:
         what = f"LineSegment {self.label!r}"
         object.__setattr__(self, "start", point_pair(self.start, f"{what}: start"))
         object.__setattr__(self, "end", point_pair(self.end, f"{what}: end"))
-        object.__setattr__(self, "duration", positive_number(self.duration, f"{what}: duration (s)"))
-        object.__setattr__(self, "ramp_fraction", _check_profile(self.profile, self.ramp_fraction, what))
+        object.__setattr__(
+            self, "duration", positive_number(self.duration, f"{what}: duration (s)")
+        )
+        object.__setattr__(
+            self, "ramp_fraction", _check_profile(self.profile, self.ramp_fraction, what)
+        )
         if self.start == self.end:
-            raise ValueError(f"{what}: start and end coincide at {self.start}; use a DwellSegment to hold a point")
+            raise ValueError(
+                f"{what}: start and end coincide at {self.start}; use a DwellSegment to hold a "
+                "point"
+            )
 
     @property
     def start_point(self) -> Point:
@@ -167,12 +184,13 @@ class LineSegment:
 
 @dataclass(frozen=True)
 class ArcSegment:
-    """Circular arc P(s) = center + radius (cos phi, sin phi), phi = start_angle + sweep s (m, rad).
+    """
+    Circular arc P(s) = center + radius (cos phi, sin phi), phi = start_angle + sweep s (m, rad).
 
     sweep > 0 runs counter-clockwise; |sweep| may exceed 2 pi (4 full circles: sweep = 8 pi).
-    Velocity dP/dt = radius sweep (ds/dtau) / T (-sin phi, cos phi);
-    acceleration radius [sweep (d2s/dtau2) / T^2 (-sin phi, cos phi) - (sweep (ds/dtau) / T)^2 (cos phi, sin phi)];
-    tangent sign(sweep) (-sin phi, cos phi); signed curvature sign(sweep) / radius (1/m).
+    Velocity dP/dt = radius sweep (ds/dtau) / T (-sin phi, cos phi); acceleration radius [sweep
+    (d2s/dtau2) / T^2 (-sin phi, cos phi) - (sweep (ds/dtau) / T)^2 (cos phi, sin phi)]; tangent
+    sign(sweep) (-sin phi, cos phi); signed curvature sign(sweep) / radius (1/m).
     """
 
     center: Point
@@ -191,15 +209,23 @@ class ArcSegment:
         what = f"ArcSegment {self.label!r}"
         object.__setattr__(self, "center", point_pair(self.center, f"{what}: center"))
         object.__setattr__(self, "radius", positive_number(self.radius, f"{what}: radius (m)"))
-        object.__setattr__(self, "start_angle", finite_number(self.start_angle, f"{what}: start_angle (rad)"))
+        object.__setattr__(
+            self, "start_angle", finite_number(self.start_angle, f"{what}: start_angle (rad)")
+        )
         object.__setattr__(self, "sweep", finite_number(self.sweep, f"{what}: sweep (rad)"))
-        object.__setattr__(self, "duration", positive_number(self.duration, f"{what}: duration (s)"))
-        object.__setattr__(self, "ramp_fraction", _check_profile(self.profile, self.ramp_fraction, what))
+        object.__setattr__(
+            self, "duration", positive_number(self.duration, f"{what}: duration (s)")
+        )
+        object.__setattr__(
+            self, "ramp_fraction", _check_profile(self.profile, self.ramp_fraction, what)
+        )
         if self.sweep == 0.0:
-            raise ValueError(f"{what}: sweep must be non-zero (> 0 counter-clockwise, < 0 clockwise)")
+            raise ValueError(
+                f"{what}: sweep must be non-zero (> 0 counter-clockwise, < 0 clockwise)"
+            )
 
     def point_at_angle(self, angle: float) -> Point:
-        """center + radius (cos angle, sin angle) (m)."""
+        """Center + radius (cos angle, sin angle) (m)."""
         return (
             self.center[0] + self.radius * math.cos(angle),
             self.center[1] + self.radius * math.sin(angle),
@@ -221,11 +247,12 @@ class ArcSegment:
 
 @dataclass(frozen=True)
 class DwellSegment:
-    """Hold P = point for the duration (velocity and acceleration 0, curvature 0).
+    """
+    Hold P = point for the duration (velocity and acceleration 0, curvature 0).
 
-    Its tangent is borrowed from the path: the tangent at the start of the next line/arc segment, or at
-    the end of the previous one if none follows, so cross-coupling during a dwell is oriented like the
-    coming move.
+    Its tangent is borrowed from the path: the tangent at the start of the next line/arc segment,
+    or at the end of the previous one if none follows, so cross-coupling during a dwell is oriented
+    like the coming move.
     """
 
     point: Point
@@ -239,7 +266,9 @@ class DwellSegment:
         _check_label(self.label, "DwellSegment")
         what = f"DwellSegment {self.label!r}"
         object.__setattr__(self, "point", point_pair(self.point, f"{what}: point"))
-        object.__setattr__(self, "duration", positive_number(self.duration, f"{what}: duration (s)"))
+        object.__setattr__(
+            self, "duration", positive_number(self.duration, f"{what}: duration (s)")
+        )
 
     @property
     def start_point(self) -> Point:
@@ -277,8 +306,12 @@ def _exit_tangent(segment: LineSegment | ArcSegment) -> FloatArray:
 
 @dataclass(frozen=True)
 class PathSample:
-    """The path at N times: t (N,) s, position/velocity/acceleration (N, 2) in m, m/s, m/s^2,
-    unit tangent (N, 2), signed curvature (N,) 1/m (0 on lines and dwells), segment_index (N,) int."""
+    """
+    The path at N times.
+
+    T (N,) s, position/velocity/acceleration (N, 2) in m, m/s, m/s^2, unit tangent (N, 2), signed
+    curvature (N,) 1/m (0 on lines and dwells), segment_index (N,) int.
+    """
 
     t: FloatArray
     position: FloatArray
@@ -293,7 +326,8 @@ _KIND_LINE, _KIND_ARC, _KIND_DWELL = 0, 1, 2
 
 
 class ContourPath:
-    """A continuous sequence of segments started at absolute time t0 (s).
+    """
+    A continuous sequence of segments started at absolute time t0 (s).
 
     Segment i runs over [segment_times[i], segment_times[i + 1]); the final instant belongs to the
     last segment. Before t0 the path holds its first point, after the end its last point, with zero
@@ -307,7 +341,8 @@ class ContourPath:
         for index, segment in enumerate(segments):
             if not isinstance(segment, _SEGMENT_TYPES):
                 raise ValueError(
-                    f"segment {index} must be a LineSegment, ArcSegment or DwellSegment, got {type(segment).__name__}"
+                    f"segment {index} must be a LineSegment, ArcSegment or DwellSegment, got "
+                    f"{type(segment).__name__}"
                 )
         for index in range(1, len(segments)):
             previous_end = segments[index - 1].end_point
@@ -315,12 +350,17 @@ class ContourPath:
             gap = math.hypot(start[0] - previous_end[0], start[1] - previous_end[1])
             if gap > CONTINUITY_TOLERANCE:
                 raise ValueError(
-                    f"segment {index} ({segments[index].label!r}) starts {gap * 1e9:.6g} nm away from the end of "
-                    f"segment {index - 1} ({segments[index - 1].label!r}); consecutive segments must meet "
+                    f"segment {index} ({segments[index].label!r}) starts {gap * 1e9:.6g} nm away "
+                    "from the end of "
+                    f"segment {index - 1} ({segments[index - 1].label!r}); consecutive segments "
+                    "must meet "
                     f"within {CONTINUITY_TOLERANCE * 1e9:g} nm"
                 )
         if not any(not isinstance(segment, DwellSegment) for segment in segments):
-            raise ValueError("a ContourPath needs at least one line or arc segment: a dwell borrows its tangent from one")
+            raise ValueError(
+                "a ContourPath needs at least one line or arc segment: a dwell borrows its "
+                "tangent from one"
+            )
         self._segments: tuple[Segment, ...] = segments
         self._t0 = finite_number(t0, "t0 (s)")
         durations = np.array([segment.duration for segment in segments])
@@ -328,7 +368,7 @@ class ContourPath:
         self._build_tables()
 
     def _build_tables(self) -> None:
-        """Per-segment parameter arrays, so sample() gathers by segment index instead of looping."""
+        """Per-segment parameter arrays, so sample() gathers by segment index, not a loop."""
         count = len(self._segments)
         self._kind = np.empty(count, dtype=np.int64)
         self._origin = np.zeros((count, 2))  # line start or dwell point
@@ -341,7 +381,9 @@ class ContourPath:
         self._ramp = np.full(count, DEFAULT_RAMP_FRACTION)
         self._fixed_tangent = np.zeros((count, 2))  # lines and dwells
         self._duration = np.array([segment.duration for segment in self._segments])
-        moving = [i for i, segment in enumerate(self._segments) if not isinstance(segment, DwellSegment)]
+        moving = [
+            i for i, segment in enumerate(self._segments) if not isinstance(segment, DwellSegment)
+        ]
         for index, segment in enumerate(self._segments):
             if isinstance(segment, LineSegment):
                 self._kind[index] = _KIND_LINE
@@ -359,10 +401,12 @@ class ContourPath:
                 self._origin[index] = segment.point
                 following = [i for i in moving if i > index]
                 if following:
-                    self._fixed_tangent[index] = _entry_tangent(self._segments[following[0]])  # type: ignore[arg-type]
+                    entry = self._segments[following[0]]
+                    self._fixed_tangent[index] = _entry_tangent(entry)  # type: ignore[arg-type]
                 else:
                     preceding = [i for i in moving if i < index]
-                    self._fixed_tangent[index] = _exit_tangent(self._segments[preceding[-1]])  # type: ignore[arg-type]
+                    exit_ = self._segments[preceding[-1]]
+                    self._fixed_tangent[index] = _exit_tangent(exit_)  # type: ignore[arg-type]
             if not isinstance(segment, DwellSegment):
                 self._smooth[index] = segment.profile == "smooth"
                 self._ramp[index] = segment.ramp_fraction
@@ -398,7 +442,9 @@ class ContourPath:
     def _times(self, t: npt.ArrayLike) -> FloatArray:
         times = np.atleast_1d(np.asarray(t, dtype=float))
         if times.ndim != 1:
-            raise ValueError(f"t must be a scalar or a 1-D array of times in s, got shape {times.shape}")
+            raise ValueError(
+                f"t must be a scalar or a 1-D array of times in s, got shape {times.shape}"
+            )
         if not np.all(np.isfinite(times)):
             raise ValueError("t must be finite (s); got NaN or inf")
         return times
@@ -408,11 +454,12 @@ class ContourPath:
         return np.clip(index, 0, len(self._segments) - 1).astype(np.int64)
 
     def sample(self, t: npt.ArrayLike) -> PathSample:
-        """Position, velocity, acceleration, tangent and curvature at absolute times t (s), vectorised.
+        """
+        Position, velocity, acceleration, tangent and curvature at absolute times t (s).
 
-        P(t) = segment geometry at s(tau), tau = (t - t_i) / T_i (see the segment classes and
-        profile_progress); t is clipped to [t0, t0 + duration] for the position, and the velocity and
-        acceleration are 0 outside that interval.
+        Vectorised over t. P(t) = segment geometry at s(tau), tau = (t - t_i) / T_i (see the
+        segment classes and profile_progress); t is clipped to [t0, t0 + duration] for the
+        position, and the velocity and acceleration are 0 outside that interval.
         """
         times = self._times(t)
         index = self._segment_index(times)
@@ -421,12 +468,15 @@ class ContourPath:
         s, ds, dds = profile_progress(tau, "constant")
         smooth = np.flatnonzero(self._smooth[index])
         if smooth.size:
-            s[smooth], ds[smooth], dds[smooth] = profile_progress(tau[smooth], "smooth", self._ramp[index[smooth]])
+            s[smooth], ds[smooth], dds[smooth] = profile_progress(
+                tau[smooth], "smooth", self._ramp[index[smooth]]
+            )
         inside = (times >= self._t0) & (times <= self._segment_times[-1])
         speed_scale = np.where(inside, ds / duration, 0.0)  # ds/dt (1/s)
         accel_scale = np.where(inside, dds / duration**2, 0.0)  # d2s/dt2 (1/s^2)
 
-        # Lines and dwells share P = origin + delta s (a dwell has delta = 0); arcs overwrite their rows.
+        # Lines and dwells share P = origin + delta s (a dwell has delta = 0); arcs overwrite their
+        # rows.
         delta = self._delta[index]
         position = self._origin[index] + delta * s[:, None]
         velocity = delta * speed_scale[:, None]
@@ -464,16 +514,24 @@ class ContourPath:
         )
 
     def label_at(self, t: npt.ArrayLike) -> npt.NDArray[np.str_]:
-        """Label of the segment active at each absolute time t (s), shape (N,); clamped like sample()."""
+        """
+        Label of the segment active at each absolute time t (s), shape (N,).
+
+        Clamped like sample().
+        """
         return np.array(self.labels)[self._segment_index(self._times(t))]
 
     def distance(self, points: npt.ArrayLike, labels: Collection[str] | None = None) -> FloatArray:
-        """Exact unsigned Euclidean distance (m) from points (..., 2) to the union of the segments whose
-        label is in labels (all segments if None); returns shape (...).
+        """
+        Return the exact unsigned Euclidean distance from points to labelled segments (m).
+
+        ``points`` has shape (..., 2); the distance, shape (...), is to the union of the segments
+        whose label is in ``labels`` (all segments if None):
 
         line  S->E: |A - (S + clip(((A - S).(E - S)) / |E - S|^2, 0, 1) (E - S))|
-        arc   C, R: full circle (|sweep| >= 2 pi): | |A - C| - R |; partial arc: the same if the polar
-              angle of A - C lies within the swept angles, else the distance to the nearer endpoint
+        arc   C, R: full circle (|sweep| >= 2 pi): | |A - C| - R |; partial arc: the same if the
+              polar angle of A - C lies within the swept angles, else the distance to the nearer
+              endpoint
         dwell Q:    |A - Q|
         """
         array = np.asarray(points, dtype=float)
@@ -487,7 +545,10 @@ class ContourPath:
             wanted = {labels} if isinstance(labels, str) else set(labels)
             selected = tuple(segment for segment in self._segments if segment.label in wanted)
             if not selected:
-                raise ValueError(f"no segment has a label in {sorted(wanted)}; the path's labels are {self.labels}")
+                raise ValueError(
+                    f"no segment has a label in {sorted(wanted)}; the path's labels are "
+                    f"{self.labels}"
+                )
         best = np.full(array.shape[:-1], np.inf)
         for segment in selected:
             np.minimum(best, _distance_to_segment(array, segment), out=best)
@@ -498,31 +559,46 @@ class ContourPath:
         return ContourPath(self._segments, t0)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable description: {"format": "ccc_path/1", "t0", "segments": [...]}.
+        """
+        JSON-serialisable description: {"format": "ccc_path/1", "t0", "segments": [...]}.
 
         Each segment has "kind" ("line" | "arc" | "dwell"), "label", "duration" and "profile", plus
-        line: "ramp_fraction", "start", "end"; arc: "ramp_fraction", "center", "radius", "start_angle",
-        "sweep"; dwell: "point". Points are [x, y] lists in m.
+        line: "ramp_fraction", "start", "end"; arc: "ramp_fraction", "center", "radius",
+        "start_angle", "sweep"; dwell: "point". Points are [x, y] lists in m.
         """
-        return {"format": PATH_FORMAT, "t0": self._t0, "segments": [_segment_to_dict(s) for s in self._segments]}
+        return {
+            "format": PATH_FORMAT,
+            "t0": self._t0,
+            "segments": [_segment_to_dict(s) for s in self._segments],
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ContourPath:
-        """Inverse of to_dict (exact round trip); raises ValueError naming the wrong field and segment.
+        """
+        Inverse of to_dict (exact round trip).
+
+        Raises ValueError naming the wrong field and segment.
 
         Top-level keys other than format, t0 and segments are metadata (e.g. what the trajectory
-        publisher adds to /ccc/path_description) and are ignored; unknown segment fields are errors.
+        publisher adds to /ccc/path_description) and are ignored; unknown segment fields are
+        errors.
         """
         if not isinstance(data, Mapping):
             raise ValueError(f"a path description must be a mapping, got {type(data).__name__}")
         if data.get("format") != PATH_FORMAT:
-            raise ValueError(f"path description field 'format' must be {PATH_FORMAT!r}, got {data.get('format')!r}")
+            raise ValueError(
+                f"path description field 'format' must be {PATH_FORMAT!r}, got "
+                f"{data.get('format')!r}"
+            )
         if "t0" not in data:
             raise ValueError("path description is missing field 't0' (start time in s)")
         t0 = finite_number(data["t0"], "path description field 't0'")
         raw_segments = data.get("segments")
         if not isinstance(raw_segments, Sequence) or isinstance(raw_segments, (str, bytes)):
-            raise ValueError(f"path description field 'segments' must be a list, got {type(raw_segments).__name__}")
+            raise ValueError(
+                "path description field 'segments' must be a list, got "
+                f"{type(raw_segments).__name__}"
+            )
         segments = [_segment_from_dict(raw, index) for index, raw in enumerate(raw_segments)]
         return cls(segments, t0)
 
@@ -554,7 +630,9 @@ def _distance_to_segment(points: FloatArray, segment: Segment) -> FloatArray:
         return radial_distance
     polar = np.arctan2(relative[..., 1], relative[..., 0])
     # Angle travelled from the start, measured in the direction of motion, in [0, 2 pi).
-    travelled = np.mod(math.copysign(1.0, segment.sweep) * (polar - segment.start_angle), 2.0 * math.pi)
+    travelled = np.mod(
+        math.copysign(1.0, segment.sweep) * (polar - segment.start_angle), 2.0 * math.pi
+    )
     to_start = points - np.asarray(segment.start_point)
     to_end = points - np.asarray(segment.end_point)
     endpoint_distance = np.minimum(
@@ -604,7 +682,10 @@ def _segment_from_dict(raw: Any, index: int) -> Segment:
         raise ValueError(f"segment {index} must be a mapping, got {type(raw).__name__}")
     kind = raw.get("kind")
     if kind not in _REQUIRED_FIELDS:
-        raise ValueError(f"segment {index}: field 'kind' must be one of {sorted(_REQUIRED_FIELDS)}, got {kind!r}")
+        raise ValueError(
+            f"segment {index}: field 'kind' must be one of {sorted(_REQUIRED_FIELDS)}, got "
+            f"{kind!r}"
+        )
     where = f"segment {index} ({kind})"
     required = _REQUIRED_FIELDS[kind]
     allowed = set(required) | set(_OPTIONAL_FIELDS[kind]) | {"kind"}
@@ -626,7 +707,9 @@ def _segment_from_dict(raw: Any, index: int) -> Segment:
             fields[name] = value
     if kind == "dwell":
         if fields.pop("profile", "constant") != "constant":
-            raise ValueError(f"{where}: field 'profile' of a dwell must be 'constant' (a dwell does not move)")
+            raise ValueError(
+                f"{where}: field 'profile' of a dwell must be 'constant' (a dwell does not move)"
+            )
     try:
         if kind == "line":
             return LineSegment(**fields)

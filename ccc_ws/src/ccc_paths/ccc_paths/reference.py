@@ -1,14 +1,17 @@
-"""The reference a controller consumes, in the exact form it travels on ``/ccc/reference``.
+# SPDX-License-Identifier: Apache-2.0
+"""
+The reference a controller consumes, in the exact form it travels on ``/ccc/reference``.
 
 The trajectory publisher sends, per sample, the position P, the velocity dP/dt, the acceleration,
 the yaw of the unit tangent (as a quaternion) and the heading rate (curvature x speed) in a
 ``trajectory_msgs/MultiDOFJointTrajectory``. :func:`reference_from_path` applies the same
-encode/decode arithmetic to a sampled :class:`~ccc_paths.path.Path`, so the offline experiment and a
-run through the ROS graph see bit-identical references. :class:`ReferenceBuffer` is the controller
-side: it stores received chunks and answers "the reference at time t".
+encode/decode arithmetic to a sampled :class:`~ccc_paths.path.Path`, so the offline experiment and
+a run through the ROS graph see bit-identical references. :class:`ReferenceBuffer` is the
+controller side: it stores received chunks and answers "the reference at time t".
 
 ROS-free: numpy only.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -22,7 +25,8 @@ from ccc_paths.path import ContourPath
 
 
 def sample_times_ns(t0_ns: int, sample_rate_hz: float, count: int) -> NDArray[np.int64]:
-    """Absolute sample times t_k = t0 + round(k * 1e9 / f_s) in integer nanoseconds.
+    """
+    Absolute sample times t_k = t0 + round(k * 1e9 / f_s) in integer nanoseconds.
 
     Integer nanoseconds are what a ROS header stamp carries, so the driver's measurement stamps
     and the reference's sample times compare exactly.
@@ -32,16 +36,22 @@ def sample_times_ns(t0_ns: int, sample_rate_hz: float, count: int) -> NDArray[np
 
 
 def sample_count(duration_s: float, sample_rate_hz: float) -> int:
-    """Samples k = 0..N-1 at t_k = t0 + k / f_s covering ``duration_s`` (the last at or before the end).
+    """
+    Samples k = 0..N-1 at t_k = t0 + k / f_s covering ``duration_s`` (the last at or before it).
 
-    The one definition shared by the trajectory publisher (how many samples it sends), the controller
-    (where the reference ends) and the offline tools; the 1e-9 absorbs rounding of ``duration * f_s``.
+    The one definition shared by the trajectory publisher (how many samples it sends), the
+    controller (where the reference ends) and the offline tools; the 1e-9 absorbs rounding of
+    ``duration * f_s``.
     """
     return int(np.floor(duration_s * sample_rate_hz + 1e-9)) + 1
 
 
 def encode_heading(tangent: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Unit tangent (N,2) -> yaw quaternion components (N,2) = (z, w) = (sin(theta/2), cos(theta/2))."""
+    """
+    Encode unit tangents (N,2) as yaw quaternion components (N,2).
+
+    (z, w) = (sin(theta/2), cos(theta/2)).
+    """
     half_yaw = 0.5 * np.arctan2(tangent[..., 1], tangent[..., 0])
     return np.stack([np.sin(half_yaw), np.cos(half_yaw)], axis=-1)
 
@@ -52,13 +62,21 @@ def decode_heading(quaternion_zw: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
 
 
-def encode_heading_rate(curvature: NDArray[np.float64], velocity: NDArray[np.float64]) -> NDArray[np.float64]:
+def encode_heading_rate(
+    curvature: NDArray[np.float64], velocity: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Heading rate omega = kappa * |v| (rad/s): what ``velocities[0].angular.z`` carries."""
     return curvature * np.hypot(velocity[..., 0], velocity[..., 1])
 
 
-def decode_curvature(heading_rate: NDArray[np.float64], velocity: NDArray[np.float64]) -> NDArray[np.float64]:
-    """kappa = omega / |v| (1/m); 0 where the reference is at rest (a point has no curvature to steer by)."""
+def decode_curvature(
+    heading_rate: NDArray[np.float64], velocity: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """
+    Kappa = omega / |v| (1/m).
+
+    0 where the reference is at rest (a point has no curvature to steer by).
+    """
     speed = np.hypot(velocity[..., 0], velocity[..., 1])
     safe_speed = np.where(speed > 0.0, speed, 1.0)
     return np.where(speed > 0.0, heading_rate / safe_speed, 0.0)
@@ -66,8 +84,11 @@ def decode_curvature(heading_rate: NDArray[np.float64], velocity: NDArray[np.flo
 
 @dataclass(frozen=True)
 class Reference:
-    """Reference samples at absolute times ``t_ns`` (int64 ns): P (m), dP/dt (m/s), d2P/dt2 (m/s^2),
-    unit tangent, signed curvature (1/m, left turn positive)."""
+    """
+    Reference samples at absolute times ``t_ns`` (int64 ns).
+
+    P (m), dP/dt (m/s), d2P/dt2 (m/s^2), unit tangent, signed curvature (1/m, left turn positive).
+    """
 
     t_ns: NDArray[np.int64]
     position: NDArray[np.float64]
@@ -81,26 +102,40 @@ class Reference:
 
     def row(self, index: int) -> "Reference":
         s = slice(index, index + 1)
-        return Reference(self.t_ns[s], self.position[s], self.velocity[s], self.acceleration[s],
-                         self.tangent[s], self.curvature[s])
+        return Reference(
+            self.t_ns[s],
+            self.position[s],
+            self.velocity[s],
+            self.acceleration[s],
+            self.tangent[s],
+            self.curvature[s],
+        )
 
 
 def reference_from_path(path: ContourPath, t_ns: ArrayLike) -> Reference:
-    """Sample ``path`` at absolute times ``t_ns`` (ns) through the wire encoding of ``/ccc/reference``."""
+    """Sample ``path`` at absolute times ``t_ns`` (ns) via the wire encoding of /ccc/reference."""
     times_ns = np.asarray(t_ns, dtype=np.int64)
     sample = path.sample(times_ns / NS_PER_S)
     heading = encode_heading(sample.tangent)
     heading_rate = encode_heading_rate(sample.curvature, sample.velocity)
-    return Reference(times_ns, sample.position, sample.velocity, sample.acceleration,
-                     decode_heading(heading), decode_curvature(heading_rate, sample.velocity))
+    return Reference(
+        times_ns,
+        sample.position,
+        sample.velocity,
+        sample.acceleration,
+        decode_heading(heading),
+        decode_curvature(heading_rate, sample.velocity),
+    )
 
 
 class ReferenceBuffer:
-    """Received reference samples of one trajectory (identified by its start time t0), looked up by time.
+    """
+    Received reference samples of one trajectory (identified by its start time t0), by time.
 
     ``lookup(t)`` returns the sample stamped exactly ``t`` when there is one (the normal case: the
-    trajectory is sampled on the control grid); between two samples it interpolates linearly; before
-    the first sample it holds the first point and after ``end_ns`` (when known) the last, at rest.
+    trajectory is sampled on the control grid); between two samples it interpolates linearly;
+    before the first sample it holds the first point and after ``end_ns`` (when known) the last,
+    at rest.
     Inside a gap that has not arrived yet, it returns ``None`` so the caller can wait.
     """
 
@@ -122,8 +157,11 @@ class ReferenceBuffer:
         self._merged = None
 
     def set_end(self, t0_ns: int, end_ns: int) -> None:
-        """The absolute time of the last sample of the trajectory starting at ``t0_ns``, once known
-        (after it the last point is held); it may be announced before or after the chunks arrive."""
+        """
+        Set the absolute time of the last sample of the trajectory starting at ``t0_ns``.
+
+        After it the last point is held; it may be announced before or after the chunks arrive.
+        """
         self._ends[int(t0_ns)] = int(end_ns)
 
     @property
@@ -134,11 +172,23 @@ class ReferenceBuffer:
     def samples(self) -> Optional[Reference]:
         if self._merged is None and self._chunks:
             parts = [self._chunks[k] for k in sorted(self._chunks)]
-            self._merged = Reference(*(np.concatenate([getattr(p, f) for p in parts])
-                                       for f in ("t_ns", "position", "velocity", "acceleration",
-                                                 "tangent", "curvature")))
+            self._merged = Reference(
+                *(
+                    np.concatenate([getattr(p, f) for p in parts])
+                    for f in (
+                        "t_ns",
+                        "position",
+                        "velocity",
+                        "acceleration",
+                        "tangent",
+                        "curvature",
+                    )
+                )
+            )
             times = self._merged.t_ns
-            self._typical_period = int(np.median(np.diff(times[:64]))) if len(times) > 1 else NS_PER_S
+            self._typical_period = (
+                int(np.median(np.diff(times[:64]))) if len(times) > 1 else NS_PER_S
+            )
         return self._merged
 
     def lookup(self, t_ns: int) -> Optional[Reference]:
@@ -168,12 +218,23 @@ class ReferenceBuffer:
 
         tangent = lerp(lo.tangent, hi.tangent)
         tangent /= np.linalg.norm(tangent, axis=-1, keepdims=True)
-        return Reference(np.array([t_ns], np.int64), lerp(lo.position, hi.position),
-                         lerp(lo.velocity, hi.velocity), lerp(lo.acceleration, hi.acceleration),
-                         tangent, lerp(lo.curvature, hi.curvature))
+        return Reference(
+            np.array([t_ns], np.int64),
+            lerp(lo.position, hi.position),
+            lerp(lo.velocity, hi.velocity),
+            lerp(lo.acceleration, hi.acceleration),
+            tangent,
+            lerp(lo.curvature, hi.curvature),
+        )
 
 
 def _at_rest(row: Reference, t_ns: int) -> Reference:
     zero = np.zeros_like(row.velocity)
-    return Reference(np.array([t_ns], np.int64), row.position, zero, zero, row.tangent,
-                     np.zeros_like(row.curvature))
+    return Reference(
+        np.array([t_ns], np.int64),
+        row.position,
+        zero,
+        zero,
+        row.tangent,
+        np.zeros_like(row.curvature),
+    )

@@ -1,51 +1,78 @@
-"""``trajectory_publisher``: plans one of the paper's paths and publishes it (docs/interfaces.md).
+# SPDX-License-Identifier: Apache-2.0
+"""
+``trajectory_publisher``: plans one of the paper's paths and publishes it (docs/interfaces.md).
 
 - ``/ccc/path`` (nav_msgs/Path, latched): the whole path at the control rate, for RViz and reports;
 - ``/ccc/path_description`` (std_msgs/String JSON, latched): exact geometry, preset and parameters;
-- ``/ccc/reference`` (trajectory_msgs/MultiDOFJointTrajectory, latched chunks): what the controller tracks;
-- ``/ccc/setpoint`` (geometry_msgs/PointStamped) at the control rate while the path runs.
+- ``/ccc/reference`` (trajectory_msgs/MultiDOFJointTrajectory, latched chunks): what the controller
+tracks; - ``/ccc/setpoint`` (geometry_msgs/PointStamped) at the control rate while the path runs.
 
-The path starts at ``start`` (automatic: on start-up; ``service``: on ``~/start``). In real time its
-start time is ``now + start_delay`` so the reference reaches the controller before it is needed; under
-``use_sim_time`` (lockstep) it starts at the current simulated time, before the driver's first sample.
+The path starts at ``start`` (automatic: on start-up; ``service``: on ``~/start``). In real time
+its start time is ``now + start_delay`` so the reference reaches the controller before it is
+needed; under ``use_sim_time`` (lockstep) it starts at the current simulated time, before the
+driver's first sample.
 """
+
 from __future__ import annotations
 
-import sys
 import dataclasses
 import json
-import math
-from typing import Any, Mapping, Optional
+import sys
+from typing import Optional
 
-import numpy as np
-from builtin_interfaces.msg import Duration as DurationMsg
-from geometry_msgs.msg import PointStamped, PoseStamped, Transform, Twist
+from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path as PathMsg
+import numpy as np
 from rclpy.node import Node
-from rclpy.time import Time
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ccc_common import qos, topics
 from ccc_common.node_main import run
 from ccc_common.parameter_table import names
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
-from ccc_paths.parameters import NODE_NAME, PATH_TABLE, TABLE, preset_params_from_parameters, validate_parameters
+from ccc_paths.parameters import (
+    NODE_NAME,
+    PATH_TABLE,
+    preset_params_from_parameters,
+    TABLE,
+    validate_parameters,
+)
 from ccc_paths.path import ContourPath
-from ccc_paths.presets import PresetParams, build_preset
-from ccc_paths.reference import NS_PER_S, Reference, reference_from_path, sample_count, sample_times_ns
+from ccc_paths.presets import build_preset, PresetParams
+from ccc_paths.reference import (
+    NS_PER_S,
+    Reference,
+    reference_from_path,
+    sample_count,
+    sample_times_ns,
+)
 from ccc_paths.reference_codec import path_message, reference_chunk_message, time_message
 
-def path_description(path: ContourPath, t0_ns: int, preset: str, params: PresetParams, sample_rate: float) -> str:
-    """``/ccc/path_description``: the exact geometry plus what produced it; ``t0_ns`` is the start time in
-    integer ns (a float of epoch seconds cannot hold ns)."""
+
+def path_description(
+    path: ContourPath, t0_ns: int, preset: str, params: PresetParams, sample_rate: float
+) -> str:
+    """
+    ``/ccc/path_description``.
+
+    The exact geometry plus what produced it; ``t0_ns`` is the start time in integer ns (a float of
+    epoch seconds cannot hold ns).
+    """
     description = path.to_dict()
-    description.update(t0_ns=t0_ns, preset=preset, preset_params=dataclasses.asdict(params), sample_rate=sample_rate)
+    description.update(
+        t0_ns=t0_ns,
+        preset=preset,
+        preset_params=dataclasses.asdict(params),
+        sample_rate=sample_rate,
+    )
     return json.dumps(description)
 
 
 class TrajectoryPublisher(Node):
+    """The trajectory_publisher node: publishes the preset path and its reference samples."""
+
     def __init__(self) -> None:
         super().__init__("trajectory_publisher")
         values = declare_table(self, TABLE)
@@ -60,7 +87,9 @@ class TrajectoryPublisher(Node):
 
         self._path_pub = self.create_publisher(PathMsg, topics.PATH, qos.LATCHED)
         self._description_pub = self.create_publisher(String, topics.PATH_DESCRIPTION, qos.LATCHED)
-        self._reference_pub = self.create_publisher(MultiDOFJointTrajectory, topics.REFERENCE, qos.REFERENCE)
+        self._reference_pub = self.create_publisher(
+            MultiDOFJointTrajectory, topics.REFERENCE, qos.REFERENCE
+        )
         self._setpoint_pub = self.create_publisher(PointStamped, topics.SETPOINT, qos.STREAM)
         self._start_srv = self.create_service(Trigger, "~/start", self._on_start)
         self._reference: Optional[Reference] = None
@@ -77,16 +106,26 @@ class TrajectoryPublisher(Node):
         path = build_preset(values["preset"], params, t0=t0_ns / NS_PER_S)
         count = sample_count(path.duration, self.sample_rate)
         ref = reference_from_path(path, sample_times_ns(t0_ns, self.sample_rate, count))
-        self._description_pub.publish(String(data=path_description(path, t0_ns, values["preset"], params, self.sample_rate)))
+        self._description_pub.publish(
+            String(data=path_description(path, t0_ns, values["preset"], params, self.sample_rate))
+        )
         for start in range(0, len(ref), self.chunk_size):
             rows = slice(start, start + self.chunk_size)
-            chunk = Reference(ref.t_ns[rows], ref.position[rows], ref.velocity[rows], ref.acceleration[rows],
-                              ref.tangent[rows], ref.curvature[rows])
+            chunk = Reference(
+                ref.t_ns[rows],
+                ref.position[rows],
+                ref.velocity[rows],
+                ref.acceleration[rows],
+                ref.tangent[rows],
+                ref.curvature[rows],
+            )
             self._reference_pub.publish(reference_chunk_message(t0_ns, chunk, self.frame_id))
         self._path_pub.publish(path_message(ref, self.frame_id))
         self._reference = ref
-        summary = (f"{values['preset']}: {len(ref)} samples at {self.sample_rate:g} Hz, "
-                   f"{path.duration:.3f} s, starting at t={t0_ns / NS_PER_S:.3f} s")
+        summary = (
+            f"{values['preset']}: {len(ref)} samples at {self.sample_rate:g} Hz, "
+            f"{path.duration:.3f} s, starting at t={t0_ns / NS_PER_S:.3f} s"
+        )
         self.get_logger().info(f"published path {summary}")
         return summary
 
@@ -110,7 +149,10 @@ class TrajectoryPublisher(Node):
         msg = PointStamped()
         msg.header.stamp = time_message(int(t_ns[k]))
         msg.header.frame_id = self.frame_id
-        msg.point.x, msg.point.y = float(self._reference.position[k, 0]), float(self._reference.position[k, 1])
+        msg.point.x, msg.point.y = (
+            float(self._reference.position[k, 0]),
+            float(self._reference.position[k, 1]),
+        )
         self._setpoint_pub.publish(msg)
 
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of ccc_paths.presets: the paper's two paths (section 5.1) and their parameters."""
 
 import dataclasses
@@ -6,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from ccc_paths.path import ArcSegment, DwellSegment, LineSegment, ContourPath
-from ccc_paths.presets import PRESETS, PresetParams, build_preset, preset_params_from_dict
+from ccc_paths.path import ArcSegment, ContourPath, DwellSegment, LineSegment
+from ccc_paths.presets import build_preset, preset_params_from_dict, PresetParams, PRESETS
 
 DELTA_T = 1e-9  # s, to sample just either side of a segment boundary
 
@@ -17,8 +18,12 @@ def unit_angle_between(first: np.ndarray, second: np.ndarray) -> float:
 
 
 def corner_angle(path: ContourPath) -> float:
-    """Signed turn (rad) of the direction of travel from the line (constant tangent) into the circle at
-    its entry instant (the boundary time belongs to the circle)."""
+    """
+    Signed turn (rad) of the direction of travel from the line into the circle.
+
+    Measured from the line (constant tangent) to the circle at its entry instant (the boundary time
+    belongs to the circle).
+    """
     entry = path.segment_times[3]
     before, after = path.sample([entry - 0.5, entry]).tangent
     assert path.sample(entry).segment_index[0] == 3
@@ -31,7 +36,9 @@ def test_segments_labels_and_durations(name: str, direction: int) -> None:
     path = build_preset(name, PresetParams(direction=direction), t0=100.0)
     assert path.labels == ("approach", "settle", "line", "circle")
     assert [type(s) for s in path.segments] == [LineSegment, DwellSegment, LineSegment, ArcSegment]
-    np.testing.assert_allclose(path.segment_times, [100.0, 102.0, 103.0, 105.0, 109.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        path.segment_times, [100.0, 102.0, 103.0, 105.0, 109.0], rtol=0, atol=1e-12
+    )
     approach, settle, line, circle = path.segments
     assert approach.start == (0.0, 0.0) and approach.profile == "smooth"
     assert approach.end == line.start == settle.point
@@ -48,7 +55,9 @@ def test_line_circle_is_radial_and_enters_with_a_right_angle(direction: int) -> 
     path = build_preset("line_circle", PresetParams(direction=direction))
     line = path.segments[2]
     assert line.start == (25e-6, 25e-6)  # the centre
-    assert line.length == pytest.approx(400e-9, rel=1e-12)  # one radius; line_length does not apply
+    assert line.length == pytest.approx(
+        400e-9, rel=1e-12
+    )  # one radius; line_length does not apply
     end_offset = np.subtract(line.end, line.start) / line.length
     np.testing.assert_allclose(end_offset, [math.sqrt(0.5), math.sqrt(0.5)], atol=1e-12)
     assert corner_angle(path) == pytest.approx(direction * math.pi / 2, abs=1e-9)
@@ -62,11 +71,13 @@ def test_tangent_circle_enters_without_a_corner(direction: int) -> None:
     heading = np.subtract(line.end, line.start) / line.length
     np.testing.assert_allclose(heading, [math.sqrt(0.5), math.sqrt(0.5)], atol=1e-12)
     assert abs(corner_angle(path)) < 1e-9
-    # Tangent means the line touches the circle only at the entry: its start lies outside the circle,
-    # and the distance of the line's supporting line to the centre is exactly R.
+    # Tangent means the line touches the circle only at the entry: its start lies outside the
+    # circle, and the distance of the line's supporting line to the centre is exactly R.
     to_centre = np.subtract(circle.center, line.end)
     assert abs(float(to_centre @ heading)) < 1e-18
-    assert np.hypot(*np.subtract(line.start, circle.center)) == pytest.approx(400e-9 * math.sqrt(2), rel=1e-12)
+    assert np.hypot(*np.subtract(line.start, circle.center)) == pytest.approx(
+        400e-9 * math.sqrt(2), rel=1e-12
+    )
 
 
 @pytest.mark.parametrize("name", PRESETS)
@@ -84,16 +95,22 @@ def test_circle_closes_after_each_of_the_four_turns(name: str) -> None:
     entry = np.array(path.segments[3].start_point)
     positions = path.sample(5.0 + np.arange(5.0)).position
     assert np.max(np.abs(positions - entry)) < 1e-15
-    np.testing.assert_allclose(np.hypot(*(path.sample(np.linspace(5, 9, 101)).position - 25e-6).T), 400e-9, rtol=1e-12)
+    np.testing.assert_allclose(
+        np.hypot(*(path.sample(np.linspace(5, 9, 101)).position - 25e-6).T), 400e-9, rtol=1e-12
+    )
 
 
 @pytest.mark.parametrize("name", PRESETS)
-def test_approach_and_settle_are_at_rest_at_their_ends_and_oriented_like_the_line(name: str) -> None:
+def test_approach_and_settle_are_at_rest_at_their_ends_and_oriented_like_the_line(
+    name: str,
+) -> None:
     path = build_preset(name)
     sample = path.sample([0.0, 1.0, 2.0, 2.5])
     speeds = np.hypot(*sample.velocity.T)
     assert speeds[0] == 0.0 and speeds[2] == 0.0 and speeds[3] == 0.0
-    assert speeds[1] == pytest.approx(np.hypot(*path.segments[0].end) / 2.0 / 0.8, rel=1e-12)  # cruise V / T
+    assert speeds[1] == pytest.approx(
+        np.hypot(*path.segments[0].end) / 2.0 / 0.8, rel=1e-12
+    )  # cruise V / T
     np.testing.assert_allclose(sample.tangent[3], [math.sqrt(0.5), math.sqrt(0.5)], atol=1e-15)
 
 
@@ -104,20 +121,37 @@ def test_smooth_profile_preset_has_no_velocity_step(name: str) -> None:
         before, after = path.sample([boundary - DELTA_T, boundary + DELTA_T]).velocity
         assert np.max(np.abs(after - before)) < 1e-12  # m/s
     constant = build_preset(name)
-    before, after = constant.sample([constant.segment_times[3] - DELTA_T, constant.segment_times[3] + DELTA_T]).velocity
+    before, after = constant.sample(
+        [constant.segment_times[3] - DELTA_T, constant.segment_times[3] + DELTA_T]
+    ).velocity
     step = np.hypot(*(after - before))
-    expected = math.hypot(200e-9, math.pi * 800e-9) if name == "line_circle" else math.pi * 800e-9 - 200e-9
+    expected = (
+        math.hypot(200e-9, math.pi * 800e-9)
+        if name == "line_circle"
+        else math.pi * 800e-9 - 200e-9
+    )
     assert step == pytest.approx(expected, rel=1e-9)
 
 
 def test_parameters_move_the_path() -> None:
-    params = PresetParams(diameter=2e-6, frequency=0.5, turns=2, line_duration=1.0, line_angle=0.0,
-                          line_length=1e-6, bias=(10e-6, 20e-6), rest=(1e-6, 2e-6), approach_duration=3.0,
-                          settle_duration=0.5)
+    params = PresetParams(
+        diameter=2e-6,
+        frequency=0.5,
+        turns=2,
+        line_duration=1.0,
+        line_angle=0.0,
+        line_length=1e-6,
+        bias=(10e-6, 20e-6),
+        rest=(1e-6, 2e-6),
+        approach_duration=3.0,
+        settle_duration=0.5,
+    )
     path = build_preset("tangent_circle", params, t0=1.0)
     np.testing.assert_allclose(path.segment_times, [1.0, 4.0, 4.5, 5.5, 9.5], atol=1e-12)
     line, circle = path.segments[2], path.segments[3]
-    np.testing.assert_allclose(line.end, [10e-6, 19e-6], atol=1e-18)  # below the centre, moving +x for CCW
+    np.testing.assert_allclose(
+        line.end, [10e-6, 19e-6], atol=1e-18
+    )  # below the centre, moving +x for CCW
     np.testing.assert_allclose(line.start, [9e-6, 19e-6], atol=1e-18)
     assert circle.sweep == pytest.approx(4 * math.pi)
     assert path.segments[0].start == (1e-6, 2e-6)
@@ -141,7 +175,10 @@ def test_unknown_preset_lists_valid_names() -> None:
         ({"direction": True}, r"direction must be \+1"),
         ({"profile": "jerky"}, "profile must be one of"),
         ({"ramp_fraction": 0.7}, "ramp_fraction"),
-        ({"bias": (25e-6, 49.8e-6)}, r"bias y = 49.8 um puts the circle .* outside the sensor range"),
+        (
+            {"bias": (25e-6, 49.8e-6)},
+            r"bias y = 49.8 um puts the circle .* outside the sensor range",
+        ),
         ({"bias": (0.1e-6, 25e-6)}, "bias x"),
         ({"bias": (25e-6,)}, "bias must be a pair"),
         ({"rest": (-1e-6, 0.0)}, "rest x .* outside the sensor range"),

@@ -1,10 +1,21 @@
+# SPDX-License-Identifier: Apache-2.0
 """The wire form of the reference and the controller-side buffer (ROS-free)."""
+
 import numpy as np
 
-from ccc_paths.presets import PresetParams, build_preset
-from ccc_paths.reference import (NS_PER_S, Reference, ReferenceBuffer, decode_curvature, decode_heading,
-                                 encode_heading, encode_heading_rate, reference_from_path, sample_count,
-                                 sample_times_ns)
+from ccc_paths.presets import build_preset, PresetParams
+from ccc_paths.reference import (
+    decode_curvature,
+    decode_heading,
+    encode_heading,
+    encode_heading_rate,
+    NS_PER_S,
+    Reference,
+    reference_from_path,
+    ReferenceBuffer,
+    sample_count,
+    sample_times_ns,
+)
 
 RATE = 1000.0
 
@@ -15,9 +26,11 @@ def test_sample_times_are_integer_nanoseconds_on_the_grid():
 
 
 def test_sample_count_covers_the_duration_with_the_last_sample_at_or_before_the_end():
-    assert sample_count(9.0, RATE) == 9001           # both ends on the grid
-    assert sample_count(1.001, RATE) == 1002          # 1.001 * 1000 = 1000.9999999999999: still on the grid
-    assert sample_count(0.0015, RATE) == 2            # 0, 1 ms; 2 ms is past the end
+    assert sample_count(9.0, RATE) == 9001  # both ends on the grid
+    assert (
+        sample_count(1.001, RATE) == 1002
+    )  # 1.001 * 1000 = 1000.9999999999999: still on the grid
+    assert sample_count(0.0015, RATE) == 2  # 0, 1 ms; 2 ms is past the end
     assert sample_count(0.0, RATE) == 1
 
 
@@ -27,8 +40,9 @@ def test_heading_and_curvature_survive_the_encoding():
     np.testing.assert_allclose(decode_heading(encode_heading(tangent)), tangent, atol=1e-15)
     velocity = tangent * 2.5e-6
     curvature = np.full(101, 1 / 400e-9)
-    np.testing.assert_allclose(decode_curvature(encode_heading_rate(curvature, velocity), velocity), curvature,
-                               rtol=1e-15)
+    np.testing.assert_allclose(
+        decode_curvature(encode_heading_rate(curvature, velocity), velocity), curvature, rtol=1e-15
+    )
     assert decode_curvature(np.array([0.0]), np.zeros((1, 2)))[0] == 0.0  # at rest: no curvature
 
 
@@ -48,8 +62,22 @@ def chunked_buffer(ref: Reference, size: int, skip: int | None = None) -> Refere
     for i, start in enumerate(range(0, len(ref), size)):
         if i != skip:
             rows = slice(start, start + size)
-            buffer.insert(0, Reference(*(getattr(ref, f)[rows] for f in
-                                         ("t_ns", "position", "velocity", "acceleration", "tangent", "curvature"))))
+            buffer.insert(
+                0,
+                Reference(
+                    *(
+                        getattr(ref, f)[rows]
+                        for f in (
+                            "t_ns",
+                            "position",
+                            "velocity",
+                            "acceleration",
+                            "tangent",
+                            "curvature",
+                        )
+                    )
+                ),
+            )
     return buffer
 
 
@@ -79,8 +107,14 @@ def test_a_new_trajectory_replaces_the_old_one():
     path = build_preset("line_circle", PresetParams())
     ref = reference_from_path(path, sample_times_ns(0, RATE, 100))
     buffer = chunked_buffer(ref, 50)
-    later = Reference(ref.t_ns + 10 * NS_PER_S, ref.position + 1e-6, ref.velocity, ref.acceleration, ref.tangent,
-                      ref.curvature)
+    later = Reference(
+        ref.t_ns + 10 * NS_PER_S,
+        ref.position + 1e-6,
+        ref.velocity,
+        ref.acceleration,
+        ref.tangent,
+        ref.curvature,
+    )
     buffer.insert(10 * NS_PER_S, later)
     assert buffer.t0_ns == 10 * NS_PER_S and len(buffer.samples) == 100
     np.testing.assert_array_equal(buffer.lookup(10 * NS_PER_S).position, later.position[:1])

@@ -1,6 +1,9 @@
-"""ROS-free simulated piezo XY stage (the plant of the paper's experiment, section 4).
+# SPDX-License-Identifier: Apache-2.0
+"""
+ROS-free simulated piezo XY stage (the plant of the paper's experiment, section 4).
 
-Signal chain per axis x, y, one control period ``dt`` with the command held (architecture.md, timing):
+Signal chain per axis x, y, one control period ``dt`` with the command held (architecture.md,
+timing):
 
     u (V) -> DAC (quantised, saturating) -> amplifier input clamp -> amplifier (gain, first-order
     bandwidth, slew-rate limit, output clamp) -> piezo stack (Prandtl-Ishlinskii hysteresis, creep)
@@ -15,12 +18,12 @@ operator is one contiguous ``(B, 2)`` block and the batch vectorises without str
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import dataclasses
 import functools
 import math
 import os
 import pathlib
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -33,9 +36,8 @@ from ccc_common.config import config_file
 FloatArray = npt.NDArray[np.float64]
 
 
-
 def default_stage_yaml() -> pathlib.Path:
-    """Path of the shipped ``config/stage.yaml`` (found by :func:`ccc_common.config.config_file`)."""
+    """Path of the shipped ``config/stage.yaml`` (via :func:`ccc_common.config.config_file`)."""
     return config_file("ccc_sim", "stage.yaml")
 
 
@@ -43,20 +45,25 @@ def default_stage_yaml() -> pathlib.Path:
 # Parameters
 # --------------------------------------------------------------------------------------------
 
-#: The amplifier's input range is a fact of ccc_common.amplifier; a stage file may override it (another amplifier).
-_AMPLIFIER_INPUT_DEFAULTS = {"amplifier_input_min_v": AMPLIFIER_INPUT_MIN_V, "amplifier_input_max_v": AMPLIFIER_INPUT_MAX_V}
+#: The amplifier's input range is a fact of ccc_common.amplifier; a stage file may override it
+#: (another amplifier).
+_AMPLIFIER_INPUT_DEFAULTS = {
+    "amplifier_input_min_v": AMPLIFIER_INPUT_MIN_V,
+    "amplifier_input_max_v": AMPLIFIER_INPUT_MAX_V,
+}
 
 _INT_FIELDS = frozenset({"dac_bits", "adc_bits", "hysteresis_operators"})
 
 
 @dataclasses.dataclass(frozen=True)
 class StageParams:
-    """Every physical parameter of the simulated stage (SI units; values in ``config/stage.yaml``).
+    """
+    Every physical parameter of the simulated stage (SI units; values in ``config/stage.yaml``).
 
     Names end in their unit (``_v``, ``_hz``, ``_m``, ``_s``, ``_v_per_s``, ``_v_per_m``);
     ``noise_rms`` is metres (1 sigma); the gain, fractions, couplings and the damping ratio are
-    dimensionless. Construction validates every field (also through ``dataclasses.replace``); a bad value raises
-    ``ValueError`` naming the field, the value and the admissible range.
+    dimensionless. Construction validates every field (also through ``dataclasses.replace``); a bad
+    value raises ``ValueError`` naming the field, the value and the admissible range.
     """
 
     dac_bits: int
@@ -97,7 +104,9 @@ class StageParams:
                     raise ValueError(f"{field.name} must be an integer, got {value!r}")
                 object.__setattr__(self, field.name, int(value))
             else:
-                if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                if isinstance(value, bool) or not isinstance(
+                    value, (int, float, np.integer, np.floating)
+                ):
                     raise ValueError(f"{field.name} must be a number, got {value!r}")
                 if not math.isfinite(value):
                     raise ValueError(f"{field.name} must be finite, got {value!r}")
@@ -119,46 +128,87 @@ class StageParams:
             ("sensor_min_m", "sensor_max_m"),
             ("adc_min_v", "adc_max_v"),
         ):
-            require(getattr(self, low) < getattr(self, high),
-                    f"{low} ({getattr(self, low)}) must be below {high} ({getattr(self, high)})")
-        for name in ("amplifier_gain", "amplifier_bandwidth_hz", "amplifier_slew_rate_v_per_s", "stroke_m",
-                     "stroke_voltage_v", "creep_tau_min_s", "resonance_hz", "sensor_gain_v_per_m",
-                     "internal_rate_hz"):
+            require(
+                getattr(self, low) < getattr(self, high),
+                f"{low} ({getattr(self, low)}) must be below {high} ({getattr(self, high)})",
+            )
+        for name in (
+            "amplifier_gain",
+            "amplifier_bandwidth_hz",
+            "amplifier_slew_rate_v_per_s",
+            "stroke_m",
+            "stroke_voltage_v",
+            "creep_tau_min_s",
+            "resonance_hz",
+            "sensor_gain_v_per_m",
+            "internal_rate_hz",
+        ):
             require(getattr(self, name) > 0.0, f"{name} must be > 0, got {getattr(self, name)}")
         require(self.noise_rms >= 0.0, f"noise_rms must be >= 0 m, got {self.noise_rms}")
-        require(0.0 < self.damping_ratio < 1.0,
-                f"damping_ratio must be in (0, 1) (a lightly damped flexure), got {self.damping_ratio}")
-        require(0.0 <= self.creep_per_decade < 0.2,
-                f"creep_per_decade must be in [0, 0.2) (fraction of the step per decade), got {self.creep_per_decade}")
-        require(self.creep_tau_max_s >= self.creep_tau_min_s,
-                f"creep_tau_max_s ({self.creep_tau_max_s}) must be >= creep_tau_min_s ({self.creep_tau_min_s})")
+        require(
+            0.0 < self.damping_ratio < 1.0,
+            "damping_ratio must be in (0, 1) (a lightly damped flexure), got "
+            f"{self.damping_ratio}",
+        )
+        require(
+            0.0 <= self.creep_per_decade < 0.2,
+            "creep_per_decade must be in [0, 0.2) (fraction of the step per decade), got "
+            f"{self.creep_per_decade}",
+        )
+        require(
+            self.creep_tau_max_s >= self.creep_tau_min_s,
+            f"creep_tau_max_s ({self.creep_tau_max_s}) must be >= creep_tau_min_s "
+            f"({self.creep_tau_min_s})",
+        )
         decades = math.log10(self.creep_tau_max_s / self.creep_tau_min_s)
-        require(abs(decades - round(decades)) < 1e-9,
-                "creep_tau_max_s / creep_tau_min_s must be a power of ten (one creep lag per decade), "
-                f"got {self.creep_tau_max_s / self.creep_tau_min_s}")
+        require(
+            abs(decades - round(decades)) < 1e-9,
+            "creep_tau_max_s / creep_tau_min_s must be a power of ten (one creep lag per decade), "
+            f"got {self.creep_tau_max_s / self.creep_tau_min_s}",
+        )
         for name in ("coupling_x_to_y", "coupling_y_to_x"):
-            require(abs(getattr(self, name)) < 0.5, f"{name} must be in (-0.5, 0.5), got {getattr(self, name)}")
-        require(0 <= self.hysteresis_operators <= 64,
-                f"hysteresis_operators must be in 0..64, got {self.hysteresis_operators}")
-        require(0.0 <= self.hysteresis_width_fraction < 1.0,
-                f"hysteresis_width_fraction must be in [0, 1), got {self.hysteresis_width_fraction}")
+            require(
+                abs(getattr(self, name)) < 0.5,
+                f"{name} must be in (-0.5, 0.5), got {getattr(self, name)}",
+            )
+        require(
+            0 <= self.hysteresis_operators <= 64,
+            f"hysteresis_operators must be in 0..64, got {self.hysteresis_operators}",
+        )
+        require(
+            0.0 <= self.hysteresis_width_fraction < 1.0,
+            f"hysteresis_width_fraction must be in [0, 1), got {self.hysteresis_width_fraction}",
+        )
         max_fraction = _max_hysteresis_width_fraction(self.hysteresis_operators)
-        require(self.hysteresis_width_fraction <= max_fraction,
-                f"hysteresis_width_fraction {self.hysteresis_width_fraction} needs a negative reversible "
-                f"gain with {self.hysteresis_operators} play operators; use at most {max_fraction:.4g} "
-                "(or more operators)")
+        require(
+            self.hysteresis_width_fraction <= max_fraction,
+            f"hysteresis_width_fraction {self.hysteresis_width_fraction} needs a negative "
+            "reversible "
+            f"gain with {self.hysteresis_operators} play operators; use at most "
+            f"{max_fraction:.4g} "
+            "(or more operators)",
+        )
         gain = self.amplifier_gain
-        target_min = max(gain * self.dac_min_v, gain * self.amplifier_input_min_v, self.amplifier_output_min_v)
-        target_max = min(gain * self.dac_max_v, gain * self.amplifier_input_max_v, self.amplifier_output_max_v)
-        require(target_min < target_max,
-                "the DAC range, the amplifier input range (times the gain) and the amplifier output range "
-                f"do not overlap (common range {target_min} .. {target_max} V)")
+        target_min = max(
+            gain * self.dac_min_v, gain * self.amplifier_input_min_v, self.amplifier_output_min_v
+        )
+        target_max = min(
+            gain * self.dac_max_v, gain * self.amplifier_input_max_v, self.amplifier_output_max_v
+        )
+        require(
+            target_min < target_max,
+            "the DAC range, the amplifier input range (times the gain) and the amplifier output "
+            "range "
+            f"do not overlap (common range {target_min} .. {target_max} V)",
+        )
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> StageParams:
         """Build from a mapping with exactly the field names as keys (as in ``stage.yaml``)."""
         if not isinstance(values, Mapping):
-            raise ValueError(f"stage parameters must be a mapping of name -> value, got {type(values).__name__}")
+            raise ValueError(
+                f"stage parameters must be a mapping of name -> value, got {type(values).__name__}"
+            )
         names = [field.name for field in dataclasses.fields(cls)]
         unknown = sorted(set(values) - set(names))
         if unknown:
@@ -166,12 +216,16 @@ class StageParams:
         values = {**_AMPLIFIER_INPUT_DEFAULTS, **values}
         missing = [name for name in names if name not in values]
         if missing:
-            raise ValueError(f"missing stage parameter(s) {missing}; start from StageParams.default().to_dict()")
+            raise ValueError(
+                f"missing stage parameter(s) {missing}; start from StageParams.default().to_dict()"
+            )
         for name, value in values.items():
             if isinstance(value, str):
                 raise ValueError(
-                    f"{name} must be a number, got the string {value!r} (YAML 1.1 reads 1e5 and 1e-6 as "
-                    "text: write 1.0e+5, 1.0e-6)")
+                    f"{name} must be a number, got the string {value!r} (YAML 1.1 reads 1e5 and "
+                    "1e-6 as "
+                    "text: write 1.0e+5, 1.0e-6)"
+                )
         return cls(**{name: values[name] for name in names})
 
     @classmethod
@@ -190,7 +244,7 @@ class StageParams:
         return cls.from_yaml(default_stage_yaml())
 
     def to_dict(self) -> dict[str, int | float]:
-        """Plain mapping ``from_dict`` accepts (ints for bit counts / operator count, floats otherwise)."""
+        """Plain mapping ``from_dict`` accepts (ints for bit and operator counts, else floats)."""
         return dataclasses.asdict(self)
 
     def to_yaml(self, path: str | os.PathLike[str]) -> None:
@@ -200,7 +254,8 @@ class StageParams:
 
 
 def _max_hysteresis_width_fraction(operators: int) -> float:
-    """Largest loop width (fraction of stroke) the operator set reaches with a reversible gain w0 >= 0.
+    """
+    Largest loop width (fraction of stroke) the operator set reaches with reversible gain w0 >= 0.
 
     With w0 = 0 the stroke is all play operators: width/stroke = sum(min(2r, V-2r)) / sum(V-2r).
     """
@@ -216,20 +271,28 @@ def _max_hysteresis_width_fraction(operators: int) -> float:
 
 
 def dac_lsb_v(params: StageParams) -> float:
-    """DAC step: ``(dac_max_v - dac_min_v) / 2**dac_bits`` (V); 0.305 mV for 16 bit over +/-10 V."""
+    """
+    DAC step.
+
+    ``(dac_max_v - dac_min_v) / 2**dac_bits`` (V); 0.305 mV for 16 bit over +/-10 V.
+    """
     return (params.dac_max_v - params.dac_min_v) / 2.0**params.dac_bits
 
 
 def measurement_lsb_m(params: StageParams) -> float:
-    """Position step of one ADC count: ``(adc_max_v - adc_min_v) / 2**adc_bits / sensor_gain`` (m).
+    """
+    Position step of one ADC count: ``(adc_max_v - adc_min_v) / 2**adc_bits / sensor_gain`` (m).
 
     16 bit over +/-10 V at 0.2 V/um: 0.305 mV / 0.2 V/um = 1.53 nm.
     """
-    return (params.adc_max_v - params.adc_min_v) / 2.0**params.adc_bits / params.sensor_gain_v_per_m
+    return (
+        (params.adc_max_v - params.adc_min_v) / 2.0**params.adc_bits / params.sensor_gain_v_per_m
+    )
 
 
 def nominal_gain_m_per_volt(params: StageParams) -> float:
-    """Static gain from amplifier input to displacement before creep, hysteresis ignored (m/V).
+    """
+    Static gain from amplifier input to displacement before creep, hysteresis ignored (m/V).
 
     ``g = amplifier_gain * stroke_m / stroke_voltage_v`` = 100 * 60 um / 1000 V = 6e-6 m/V.
     """
@@ -237,7 +300,8 @@ def nominal_gain_m_per_volt(params: StageParams) -> float:
 
 
 def coupling_matrix(params: StageParams) -> FloatArray:
-    """``K`` with ``position = free_stroke @ K`` for row vectors (x, y).
+    """
+    ``K`` with ``position = free_stroke @ K`` for row vectors (x, y).
 
     ``y += coupling_x_to_y * x_stroke``, ``x += coupling_y_to_x * y_stroke``:
     ``K = [[1, c_xy], [c_yx, 1]]``.
@@ -246,11 +310,12 @@ def coupling_matrix(params: StageParams) -> FloatArray:
 
 
 def input_for_position(params: StageParams, position: npt.ArrayLike) -> FloatArray:
-    """Static inverse of the nominal linear stage (no hysteresis, no creep): amplifier input (V).
+    """
+    Static inverse of the nominal linear stage (no hysteresis, no creep): amplifier input (V).
 
     ``u = position @ K^-1 / g`` with ``K`` from ``coupling_matrix`` and ``g`` from
-    ``nominal_gain_m_per_volt``. ``position`` has shape ``(..., 2)`` (m); the result is not clipped to
-    the DAC / amplifier input range.
+    ``nominal_gain_m_per_volt``. ``position`` has shape ``(..., 2)`` (m); the result is not clipped
+    to the DAC / amplifier input range.
     """
     target = np.asarray(position, dtype=np.float64)
     if target.ndim == 0 or target.shape[-1] != 2:
@@ -262,13 +327,14 @@ def input_for_position(params: StageParams, position: npt.ArrayLike) -> FloatArr
 
 @dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: identity, not element-wise, equality
 class HysteresisOperators:
-    """Prandtl-Ishlinskii operator set calibrated to the configured major loop.
+    """
+    Prandtl-Ishlinskii operator set calibrated to the configured major loop.
 
     Output (before creep), eq. (H1) of docs/stage_model.md:
         d_h = w0 * v + s * sum_j (z_j - r_j),   z_j = play_{r_j}(v)
-    thresholds ``r_j = j * V / (2 (N + 1))``, j = 1..N, ``V = stroke_voltage_v``; calibrated so the
-    0..V..0 loop from the reset state spans ``stroke_m`` and is ``hysteresis_width_fraction * stroke_m``
-    wide at V/2:
+    thresholds ``r_j = j * V / (2 (N + 1))``, j = 1..N, ``V = stroke_voltage_v``; calibrated so
+    the 0..V..0 loop from the reset state spans ``stroke_m`` and is
+    ``hysteresis_width_fraction * stroke_m`` wide at V/2:
         w0 V + s sum(V - 2 r_j) = stroke,    s sum(min(2 r_j, V - 2 r_j)) = fraction * stroke.
     """
 
@@ -290,13 +356,19 @@ def hysteresis_operators(params: StageParams) -> HysteresisOperators:
     thresholds = np.arange(1, count + 1) * span_v / (2.0 * (count + 1))
     width_sum = float(np.minimum(2.0 * thresholds, span_v - 2.0 * thresholds).sum())
     play_weight = params.hysteresis_width_fraction * params.stroke_m / width_sum if count else 0.0
-    reversible = (params.stroke_m - play_weight * float((span_v - 2.0 * thresholds).sum())) / span_v
+    reversible = (
+        params.stroke_m - play_weight * float((span_v - 2.0 * thresholds).sum())
+    ) / span_v
     thresholds.setflags(write=False)
     return HysteresisOperators(thresholds, play_weight, reversible)
 
 
 def creep_time_constants_s(params: StageParams) -> FloatArray:
-    """Decade-spaced creep lag time constants ``tau_k = creep_tau_min_s * 10**k`` up to ``creep_tau_max_s``."""
+    """
+    Decade-spaced creep lag time constants ``tau_k = creep_tau_min_s * 10**k``.
+
+    They go up to ``creep_tau_max_s``.
+    """
     decades = round(math.log10(params.creep_tau_max_s / params.creep_tau_min_s))
     return params.creep_tau_min_s * 10.0 ** np.arange(decades + 1)
 
@@ -308,10 +380,12 @@ def creep_time_constants_s(params: StageParams) -> FloatArray:
 
 @dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: identity, not element-wise, equality
 class StageState:
-    """Complete plant state of a batch of B stages (arrays are owned, never shared between states).
+    """
+    Complete plant state of a batch of B stages (arrays are owned, never shared between states).
 
     - ``amplifier_voltage`` (B, 2) V: stack voltage.
-    - ``play`` (N, B, 2) V: play operators in offset form ``p_j = z_j - v - r_j``, in ``[-2 r_j, 0]``.
+    - ``play`` (N, B, 2) V: play operators in offset form ``p_j = z_j - v - r_j``, in
+      ``[-2 r_j, 0]``.
       The reset state ``p = 0`` is the stack after a full 0..V..0 V cycle, back at 0 V.
     - ``creep`` (K, B, 2) m: creep lag outputs ``c_k``.
     - ``flexure_position`` (B, 2) m, ``flexure_velocity`` (B, 2) m/s: per-axis flexure coordinate
@@ -351,13 +425,20 @@ def _check_batch(batch: int) -> None:
 
 
 def stage_true_position(state: StageState, params: StageParams) -> FloatArray:
-    """Noise-free displacement (B, 2) m: ``A = q @ K`` (flexure coordinates times the coupling matrix)."""
+    """
+    Noise-free displacement (B, 2) m.
+
+    ``A = q @ K`` (flexure coordinates times the coupling matrix).
+    """
     return _couple(state.flexure_position, params)
 
 
 def _couple(flexure_position: FloatArray, params: StageParams) -> FloatArray:
-    """``q @ K`` element by element (exactly rounded, so identical for any batch size):
-    ``A_x = q_x + c_yx q_y``, ``A_y = q_y + c_xy q_x``."""
+    """
+    ``q @ K`` element by element (exactly rounded, so identical for any batch size).
+
+    ``A_x = q_x + c_yx q_y``, ``A_y = q_y + c_xy q_x``.
+    """
     position = np.empty_like(flexure_position)
     np.multiply(flexure_position[:, 1], params.coupling_y_to_x, out=position[:, 0])
     position[:, 0] += flexure_position[:, 0]
@@ -372,10 +453,11 @@ def _couple(flexure_position: FloatArray, params: StageParams) -> FloatArray:
 
 
 def _expm(matrix: FloatArray) -> FloatArray:
-    """Matrix exponential ``exp(M)`` of a small dense matrix: scaling and squaring of a Taylor series.
+    """
+    Matrix exponential ``exp(M)`` of a small dense matrix: scaling and squaring of a Taylor series.
 
-    ``exp(M) = (sum_k (M / 2^s)^k / k!)^(2^s)`` with ``s`` chosen so ``||M / 2^s||_1 <= 1/2``; 18 terms
-    leave a truncation error below 1e-22 relative, far below float64 rounding.
+    ``exp(M) = (sum_k (M / 2^s)^k / k!)^(2^s)`` with ``s`` chosen so ``||M / 2^s||_1 <= 1/2``; 18
+    terms leave a truncation error below 1e-22 relative, far below float64 rounding.
     """
     norm = float(np.abs(matrix).sum(axis=0).max())
     squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
@@ -392,7 +474,8 @@ def _expm(matrix: FloatArray) -> FloatArray:
 
 @dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: identity, not element-wise, equality
 class FlexureDiscretisation:
-    """Exact sub-step solution of the flexure for the three input shapes the amplifier produces.
+    """
+    Exact sub-step solution of the flexure for the three input shapes the amplifier produces.
 
     Flexure (per axis), input the free stroke ``s(t)`` (m):
         x'' = w^2 (s - x) - 2 zeta w x'                                            (F1)
@@ -410,7 +493,8 @@ class FlexureDiscretisation:
 
 
 def flexure_discretisation(params: StageParams, substep_s: float) -> FlexureDiscretisation:
-    """Exact discretisation of (F1) over ``substep_s`` via ``_expm`` of the augmented system.
+    """
+    Exact discretisation of (F1) over ``substep_s`` via ``_expm`` of the augmented system.
 
     Internally the state is scaled to ``[x, x'/w]`` so the exponentiated matrix is O(w h), then
     rescaled. Augmented states: c (constant input), e = exp(-t/tau) (amplifier approach,
@@ -448,14 +532,16 @@ class _Discretisation:
     target_offset: float
     target_min: float
     target_max: float
-    amp_fraction: float          # 1 - exp(-h / tau)
-    slew_step_v: float           # S * h
-    play_floor: FloatArray       # (N, 1): -2 r_j
+    amp_fraction: float  # 1 - exp(-h / tau)
+    slew_step_v: float  # S * h
+    play_floor: FloatArray  # (N, 1): -2 r_j
     hysteresis_weights: FloatArray  # (N + 1,): [W, s, ..., s] over rows [v, p_1..p_N]
-    flexure_exp: tuple[FloatArray, FloatArray]   # (2, 5) over rows [x, x', d_a, d_b, C], new d in d_a / d_b
+    flexure_exp: tuple[
+        FloatArray, FloatArray
+    ]  # (2, 5) over rows [x, x', d_a, d_b, C], new d in d_a / d_b
     flexure_ramp: tuple[FloatArray, FloatArray]
-    creep_matrix: FloatArray     # (K, K + 1): new c from [c; d_start + d_end]
-    creep_sum: FloatArray        # (K,) ones: C = sum_k c_k as one matmul, identical wherever computed
+    creep_matrix: FloatArray  # (K, K + 1): new c from [c; d_start + d_end]
+    creep_sum: FloatArray  # (K,) ones: C = sum_k c_k as one matmul, identical wherever computed
 
 
 def substeps_for(params: StageParams, dt: float) -> int:
@@ -471,9 +557,16 @@ def _check_dt(dt: float) -> float:
     return float(dt)
 
 
-def _flexure_rows(weights_prev: FloatArray, weights_new: FloatArray, flexure: FlexureDiscretisation,
-                  ) -> tuple[FloatArray, FloatArray]:
-    """(2, 5) update matrices over rows [x, x', d_a, d_b, C]: index 0 when the new d is in d_a, 1 in d_b."""
+def _flexure_rows(
+    weights_prev: FloatArray,
+    weights_new: FloatArray,
+    flexure: FlexureDiscretisation,
+) -> tuple[FloatArray, FloatArray]:
+    """
+    (2, 5) update matrices over rows [x, x', d_a, d_b, C].
+
+    Index 0 when the new d is in d_a, 1 in d_b.
+    """
     into_a = np.column_stack([flexure.phi, weights_new, weights_prev, flexure.g_hold])
     into_b = np.column_stack([flexure.phi, weights_prev, weights_new, flexure.g_hold])
     return np.ascontiguousarray(into_a), np.ascontiguousarray(into_b)
@@ -481,15 +574,16 @@ def _flexure_rows(weights_prev: FloatArray, weights_new: FloatArray, flexure: Fl
 
 @functools.lru_cache(maxsize=64)
 def _discretise(params: StageParams, dt: float) -> _Discretisation:
-    """Constants of one control period ``dt`` split into n sub-steps ``h = dt / n``.
+    """
+    Constants of one control period ``dt`` split into n sub-steps ``h = dt / n``.
 
     (A0) ``T = clip(G u_min + G q code, T_min, T_max)``, ``code = rint(u / q - u_min / q)``, with
-    ``T_min = max(G u_min, G u_in_min, v_out_min)``, ``T_max = min(G (u_min + (2^bits - 1) q),
-    G u_in_max, v_out_max)``: DAC saturation, input clamp and output clamp are monotone, so one clip.
-    (A1) ``1 - exp(-h/tau)``; (A2) ``S h``. (F2) flexure rows for the exponential and the ramp shape:
-    exponential ``s = d0 + C + (d1 - d0) (1 - e^{-t/tau}) / (1 - e^{-h/tau})``, ramp
-    ``s = d0 + C + (d1 - d0) t / h``. (C1) ``a_k = exp(-dt / tau_k)``, gain ``gamma (1 - a_k) / 2``
-    on the row holding ``d_start + d_end``.
+    ``T_min = max(G u_min, G u_in_min, v_out_min)``, ``T_max = min(G (u_min + (2^bits - 1) q), G
+    u_in_max, v_out_max)``: DAC saturation, input clamp and output clamp are monotone, so one clip.
+    (A1) ``1 - exp(-h/tau)``; (A2) ``S h``. (F2) flexure rows for the exponential and the ramp
+    shape: exponential ``s = d0 + C + (d1 - d0) (1 - e^{-t/tau}) / (1 - e^{-h/tau})``, ramp ``s =
+    d0 + C + (d1 - d0) t / h``. (C1) ``a_k = exp(-dt / tau_k)``, gain ``gamma (1 - a_k) / 2`` on
+    the row holding ``d_start + d_end``.
     """
     substeps = substeps_for(params, dt)
     h = dt / substeps
@@ -499,13 +593,22 @@ def _discretise(params: StageParams, dt: float) -> _Discretisation:
 
     lsb = dac_lsb_v(params)
     gain = params.amplifier_gain
-    target_min = max(gain * params.dac_min_v, gain * params.amplifier_input_min_v, params.amplifier_output_min_v)
-    target_max = min(gain * (params.dac_min_v + (2.0**params.dac_bits - 1.0) * lsb),
-                      gain * params.amplifier_input_max_v, params.amplifier_output_max_v)
+    target_min = max(
+        gain * params.dac_min_v, gain * params.amplifier_input_min_v, params.amplifier_output_min_v
+    )
+    target_max = min(
+        gain * (params.dac_min_v + (2.0**params.dac_bits - 1.0) * lsb),
+        gain * params.amplifier_input_max_v,
+        params.amplifier_output_max_v,
+    )
 
     hysteresis = hysteresis_operators(params)
-    weights = np.concatenate(([hysteresis.total_gain_m_per_v],
-                              np.full(hysteresis.thresholds_v.size, hysteresis.play_weight_m_per_v)))
+    weights = np.concatenate(
+        (
+            [hysteresis.total_gain_m_per_v],
+            np.full(hysteresis.thresholds_v.size, hysteresis.play_weight_m_per_v),
+        )
+    )
 
     flexure = flexure_discretisation(params, h)
     exp_new = flexure.g_exp / amp_fraction
@@ -545,7 +648,8 @@ def _discretise(params: StageParams, dt: float) -> _Discretisation:
 
 _X, _XDOT, _D_A, _D_B, _CREEP, _V = range(6)  # rows of the main buffer; play operators follow _V
 _PAD_STAGES = 32  # buffers hold a whole number of 64-element blocks (2 axes x 32 stages)
-_ROW_GAP = 8  # elements between buffer rows: power-of-two row strides thrash the cache (B=2048: 1.8x slower)
+# elements between buffer rows: power-of-two row strides thrash the cache (B=2048: 1.8x slower)
+_ROW_GAP = 8
 
 
 def _padded_rows(count: int, size: int) -> FloatArray:
@@ -554,7 +658,8 @@ def _padded_rows(count: int, size: int) -> FloatArray:
 
 
 class _StageKernel:
-    """Preallocated buffers for one batch and the in-place control-period update.
+    """
+    Preallocated buffers for one batch and the in-place control-period update.
 
     Main buffer rows (each a (B, 2) block): x, x', d_a, d_b, C, v, p_1..p_N. d_a / d_b hold the
     hysteresis output d (H1) at the start and the end of a sub-step, alternating, so d is computed
@@ -582,7 +687,7 @@ class _StageKernel:
         self.creep = (_padded_rows(self.lags + 1, size), _padded_rows(self.lags + 1, size))
         self.creep_current = 0
         self.target = np.zeros(size)
-        self.command_target = self.target[:2 * self.batch]
+        self.command_target = self.target[: 2 * self.batch]
         self.error = np.empty(size)
         self.step_v = np.empty(size)
         self.magnitude = np.empty(size)
@@ -601,7 +706,9 @@ class _StageKernel:
             ("flexure_velocity", state.flexure_velocity, expected),
         ):
             if np.shape(array) != shape:
-                raise ValueError(f"state.{name} has shape {np.shape(array)}, expected {shape} for these params")
+                raise ValueError(
+                    f"state.{name} has shape {np.shape(array)}, expected {shape} for these params"
+                )
             if not np.isfinite(array).all():
                 raise ValueError(f"state.{name} contains non-finite values")
         self.rows[:] = 0.0
@@ -611,7 +718,7 @@ class _StageKernel:
         self.stages(slice(_V + 1, None))[:] = state.play
         creep = self.creep[self.creep_current]
         creep[:] = 0.0
-        creep[:-1, :2 * self.batch] = state.creep.reshape(self.lags, -1)
+        creep[:-1, : 2 * self.batch] = state.creep.reshape(self.lags, -1)
         np.matmul(self.disc.creep_sum, creep[:-1], out=self.rows[_CREEP])
         np.matmul(self.disc.hysteresis_weights, self.rows[_V:], out=self.rows[_D_A])
 
@@ -620,14 +727,18 @@ class _StageKernel:
         return StageState(
             amplifier_voltage=self.stages(_V).copy(),
             play=self.stages(slice(_V + 1, None)).copy(),
-            creep=self.creep[self.creep_current][:-1, :2 * self.batch].reshape(self.lags, self.batch, 2).copy(),
+            creep=self.creep[self.creep_current][:-1, : 2 * self.batch]
+            .reshape(self.lags, self.batch, 2)
+            .copy(),
             flexure_position=self.stages(_X).copy(),
             flexure_velocity=self.stages(_XDOT).copy(),
         )
 
     def stages(self, row: int | slice) -> FloatArray:
-        """(B, 2) view of one main-buffer row (or (n, B, 2) of a slice of rows), without the padding."""
-        return self.rows[row, :2 * self.batch].reshape(*np.shape(self.rows[row])[:-1], self.batch, 2)
+        """(B, 2) view of one main-buffer row (or (n, B, 2) of a slice of rows), no padding."""
+        return self.rows[row, : 2 * self.batch].reshape(
+            *np.shape(self.rows[row])[:-1], self.batch, 2
+        )
 
     def command(self, u: npt.ArrayLike) -> FloatArray:
         """Validate the amplifier input: (B, 2) or (2,) (same for every stage), finite, volts."""
@@ -637,11 +748,14 @@ class _StageKernel:
         if command.shape != (self.batch, 2):
             raise ValueError(f"u must have shape ({self.batch}, 2) or (2,), got {command.shape}")
         if not np.isfinite(command).all():
-            raise ValueError("u contains non-finite values (NaN/inf); the stage state was not changed")
+            raise ValueError(
+                "u contains non-finite values (NaN/inf); the stage state was not changed"
+            )
         return command
 
     def advance(self, command: FloatArray) -> None:
-        """Advance one control period with the amplifier input held (docs/stage_model.md, section 3).
+        """
+        Advance one control period with the amplifier input held (docs/stage_model.md, section 3).
 
         Per sub-step h (amplifier target T held by the DAC, e = T - v):
             dv = clip((1 - exp(-h/tau)) e, -S h, S h)                          (A1, A2)
@@ -665,7 +779,8 @@ class _StageKernel:
         np.clip(commanded, disc.target_min, disc.target_max, out=commanded)
 
         voltage = rows[_V]
-        play = rows[_V + 1:]
+        first_play = _V + 1
+        play = rows[first_play:]
         hysteresis_rows = rows[_V:]
         flexure_rows = rows[:_V]
         error = self.error
@@ -673,7 +788,10 @@ class _StageKernel:
         np.subtract(target, voltage, out=error)
         # |e| only shrinks during the period, so the first sub-step decides whether any row slews;
         # the clip is the identity for the rows that do not
-        slewing = bool(np.abs(error, out=self.magnitude).max(initial=0.0) * disc.amp_fraction > disc.slew_step_v)
+        slewing = bool(
+            np.abs(error, out=self.magnitude).max(initial=0.0) * disc.amp_fraction
+            > disc.slew_step_v
+        )
         creep = self.creep[self.creep_current]
         creep[-1] = rows[_D_A]
         new_in_b = True
@@ -682,12 +800,16 @@ class _StageKernel:
                 np.subtract(target, voltage, out=error)
             np.multiply(error, disc.amp_fraction, out=step_v)
             if slewing:
-                np.greater(np.abs(step_v, out=self.magnitude), disc.slew_step_v, out=self.ramp_mask)
+                np.greater(
+                    np.abs(step_v, out=self.magnitude), disc.slew_step_v, out=self.ramp_mask
+                )
                 np.clip(step_v, -disc.slew_step_v, disc.slew_step_v, out=step_v)
             voltage += step_v
             play -= step_v
             np.clip(play, disc.play_floor, 0.0, out=play)
-            np.matmul(disc.hysteresis_weights, hysteresis_rows, out=rows[_D_B if new_in_b else _D_A])
+            np.matmul(
+                disc.hysteresis_weights, hysteresis_rows, out=rows[_D_B if new_in_b else _D_A]
+            )
             np.matmul(disc.flexure_exp[new_in_b], flexure_rows, out=self.flexure_next)
             if slewing:
                 np.matmul(disc.flexure_ramp[new_in_b], flexure_rows, out=self.flexure_ramp)
@@ -712,8 +834,11 @@ class _StageKernel:
 # --------------------------------------------------------------------------------------------
 
 
-def stage_update(state: StageState, u: npt.ArrayLike, params: StageParams, dt: float) -> StageState:
-    """Next state after one control period ``dt`` (s) with amplifier input ``u`` (B, 2) V held.
+def stage_update(
+    state: StageState, u: npt.ArrayLike, params: StageParams, dt: float
+) -> StageState:
+    """
+    Next state after one control period ``dt`` (s) with amplifier input ``u`` (B, 2) V held.
 
     Pure: ``state`` is not modified. See ``_StageKernel.advance`` for the equations. Raises
     ``ValueError`` for a non-finite ``u``, a bad shape or a non-positive ``dt``.
@@ -726,7 +851,8 @@ def stage_update(state: StageState, u: npt.ArrayLike, params: StageParams, dt: f
 
 
 def stage_output(state: StageState, noise: npt.ArrayLike, params: StageParams) -> FloatArray:
-    """Measured position (B, 2) m: capacitive sensor + ADC.
+    """
+    Measured position (B, 2) m: capacitive sensor + ADC.
 
         y = clip(A + n, sensor_min, sensor_max) * k_s                    (S1, V)
         code = clip(rint((y - adc_min) / lsb), 0, 2^bits - 1)            (S2)
@@ -756,19 +882,31 @@ def _sense(position: FloatArray, params: StageParams) -> FloatArray:
 
 
 class PiezoStage:
-    """Stateful batch of B simulated stages advanced at a fixed control rate.
+    """
+    Stateful batch of B simulated stages advanced at a fixed control rate.
 
-    Per sample (architecture.md): ``y = stage.measure()``, ``u = controller(...)``, ``stage.step(u)``.
-    Noise: ``numpy.random.Generator(PCG64(seed)).standard_normal((B, 2)) * noise_rms``, one draw per
-    ``measure()`` call, so a run is reproducible bit for bit and a batch of 1 gives the stream of a
-    single run. ``seed=None`` draws fresh entropy once; ``reset()`` restarts that same stream.
+    Per sample (architecture.md): ``y = stage.measure()``, ``u = controller(...)``,
+    ``stage.step(u)``. Noise: ``numpy.random.Generator(PCG64(seed)).standard_normal((B, 2)) *
+    noise_rms``, one draw per ``measure()`` call, so a run is reproducible bit for bit and a batch
+    of 1 gives the stream of a single run. ``seed=None`` draws fresh entropy once; ``reset()``
+    restarts that same stream.
     """
 
-    def __init__(self, params: StageParams, control_rate_hz: float, batch: int = 1, seed: int | None = 0) -> None:
-        if isinstance(control_rate_hz, bool) or not isinstance(control_rate_hz, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(control_rate_hz) or control_rate_hz <= 0.0:
-            raise ValueError(f"control_rate_hz must be a finite positive number, got {control_rate_hz!r}")
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+    def __init__(
+        self, params: StageParams, control_rate_hz: float, batch: int = 1, seed: int | None = 0
+    ) -> None:
+        if (
+            isinstance(control_rate_hz, bool)
+            or not isinstance(control_rate_hz, (int, float, np.integer, np.floating))
+            or not math.isfinite(control_rate_hz)
+            or control_rate_hz <= 0.0
+        ):
+            raise ValueError(
+                f"control_rate_hz must be a finite positive number, got {control_rate_hz!r}"
+            )
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
             raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
         self.params = params
         self.control_rate_hz = float(control_rate_hz)
@@ -818,14 +956,19 @@ class PiezoStage:
         self._rng = np.random.Generator(np.random.PCG64(self._seed))
 
     def measure(self) -> FloatArray:
-        """Sensor reading (B, 2) m at the current time (``stage_output`` with fresh noise); time does not advance."""
+        """
+        Sensor reading (B, 2) m at the current time (``stage_output`` with fresh noise).
+
+        Time does not advance.
+        """
         noise = self._rng.standard_normal((self.batch, 2))
         noise *= self.params.noise_rms
         noise += self._kernel.true_position()
         return _sense(noise, self.params)
 
     def step(self, u: npt.ArrayLike) -> None:
-        """Advance one control period with amplifier input ``u`` ((B, 2) or (2,) V) held.
+        """
+        Advance one control period with amplifier input ``u`` ((B, 2) or (2,) V) held.
 
         A non-finite or mis-shaped ``u`` raises ``ValueError`` and leaves the state unchanged.
         """

@@ -1,4 +1,6 @@
-"""Behaviour of the simulated piezo stage against its own specification (docs/stage_model.md).
+# SPDX-License-Identifier: Apache-2.0
+"""
+Behaviour of the simulated piezo stage against its own specification (docs/stage_model.md).
 
 Errors are in nm or as fractions, with the tolerance in each assertion.
 """
@@ -8,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
-import sys
 
 import numpy as np
 import pytest
@@ -16,11 +17,7 @@ import scipy.linalg
 import yaml
 
 from ccc_common.amplifier import AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V
-from ccc_sim import model
 from ccc_sim.model import (
-    PiezoStage,
-    StageParams,
-    StageState,
     coupling_matrix,
     dac_lsb_v,
     default_stage_yaml,
@@ -29,9 +26,12 @@ from ccc_sim.model import (
     input_for_position,
     measurement_lsb_m,
     nominal_gain_m_per_volt,
+    PiezoStage,
     stage_output,
     stage_true_position,
     stage_update,
+    StageParams,
+    StageState,
 )
 
 NM = 1e-9
@@ -44,7 +44,11 @@ def params() -> StageParams:
 
 
 def drive(stage: PiezoStage, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Step through ``commands`` (T, 2) or (T, B, 2); return true positions and amplifier voltages."""
+    """
+    Step through ``commands`` (T, 2) or (T, B, 2).
+
+    Return true positions and amplifier voltages.
+    """
     positions, voltages = [], []
     for command in commands:
         stage.step(command)
@@ -54,7 +58,7 @@ def drive(stage: PiezoStage, commands: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def ramp(start: float, stop: float, samples: int) -> np.ndarray:
-    """x-axis command ramp (samples, 2), y at 0 V."""
+    """Build x-axis commands rising linearly, shape (samples, 2), y at 0 V."""
     commands = np.zeros((samples, 2))
     commands[:, 0] = np.linspace(start, stop, samples)
     return commands
@@ -65,7 +69,8 @@ def hold(u: tuple[float, float], samples: int) -> np.ndarray:
 
 
 def damped_mode(signal: np.ndarray, rate_hz: float) -> tuple[float, float]:
-    """Frequency (Hz, folded into 0..rate/2) and decay rate (1/s) of the ringing mode of a step response.
+    """
+    Frequency (Hz, folded into 0..rate/2) and decay rate (1/s) of a step response's ringing mode.
 
     Linear prediction of order 3 with a constant (the ringing pole pair plus one real pole for the
     fastest creep lag): x[k+1] = a1 x[k] + a2 x[k-1] + a3 x[k-2] + c; the complex root of
@@ -85,8 +90,12 @@ def test_nominal_gain_and_static_inverse(params: StageParams) -> None:
     assert nominal_gain_m_per_volt(params) == pytest.approx(6e-6, rel=1e-12)
     position = np.array([[20 * UM, 10 * UM], [1 * UM, 45 * UM]])
     u = input_for_position(params, position)
-    np.testing.assert_allclose(u * nominal_gain_m_per_volt(params) @ coupling_matrix(params), position,
-                               rtol=0, atol=1e-6 * NM)
+    np.testing.assert_allclose(
+        u * nominal_gain_m_per_volt(params) @ coupling_matrix(params),
+        position,
+        rtol=0,
+        atol=1e-6 * NM,
+    )
     with pytest.raises(ValueError, match="non-finite"):
         input_for_position(params, [np.nan, 0.0])
     with pytest.raises(ValueError, match="shape"):
@@ -97,7 +106,9 @@ def test_hysteresis_calibration_equations(params: StageParams) -> None:
     operators = hysteresis_operators(params)
     r = operators.thresholds_v
     span = params.stroke_voltage_v
-    stroke = operators.reversible_gain_m_per_v * span + operators.play_weight_m_per_v * np.sum(span - 2 * r)
+    stroke = operators.reversible_gain_m_per_v * span + operators.play_weight_m_per_v * np.sum(
+        span - 2 * r
+    )
     width = operators.play_weight_m_per_v * np.sum(np.minimum(2 * r, span - 2 * r))
     assert stroke == pytest.approx(params.stroke_m, rel=1e-12)
     assert width == pytest.approx(params.hysteresis_width_fraction * params.stroke_m, rel=1e-12)
@@ -105,7 +116,11 @@ def test_hysteresis_calibration_equations(params: StageParams) -> None:
 
 
 def test_static_gain_slow_ramp_to_1000_v(params: StageParams) -> None:
-    """Ramp to 10 V input (1000 V) in 0.2 s, hold 50 ms: 60 um before creep (0.5 %), ~60 um with (5 %)."""
+    """
+    Ramp to 10 V input (1000 V) in 0.2 s, hold 50 ms.
+
+    60 um before creep (0.5 %), ~60 um with (5 %).
+    """
     commands = np.concatenate([ramp(0.0, 10.0, 200), hold((10.0, 0.0), 50)])
     no_creep = PiezoStage(dataclasses.replace(params, creep_per_decade=0.0), 1000.0)
     positions, voltages = drive(no_creep, commands)
@@ -118,27 +133,39 @@ def test_static_gain_slow_ramp_to_1000_v(params: StageParams) -> None:
 
 
 def test_hysteresis_loop_width_of_full_cycle(params: StageParams) -> None:
-    """0..1000..0 V in 2 s (creep off: the rate-independent element): width at 500 V = 12 % of stroke (5 %)."""
+    """
+    0..1000..0 V in 2 s (creep off.
+
+    The rate-independent element): width at 500 V = 12 % of stroke (5 %).
+    """
     stage = PiezoStage(dataclasses.replace(params, creep_per_decade=0.0), 1000.0)
-    positions, voltages = drive(stage, np.concatenate([ramp(0.0, 10.0, 1000), ramp(10.0, 0.0, 1000)]))
+    positions, voltages = drive(
+        stage, np.concatenate([ramp(0.0, 10.0, 1000), ramp(10.0, 0.0, 1000)])
+    )
     x, v = positions[:, 0, 0], voltages[:, 0, 0]
     top = int(np.argmax(v))
-    ascending = np.interp(500.0, v[:top + 1], x[:top + 1])
+    ascending = np.interp(500.0, v[: top + 1], x[: top + 1])
     descending = np.interp(500.0, v[top:][::-1], x[top:][::-1])
     width = (descending - ascending) / params.stroke_m
     assert abs(width - params.hysteresis_width_fraction) < 0.05 * params.hysteresis_width_fraction
     # the loop closes: back at 0 V the stack is back at 0 m (residual ringing of the DAC staircase)
     assert abs(x[-1]) < 0.1 * UM
     # without hysteresis the same cycle has no loop
-    linear = PiezoStage(dataclasses.replace(params, creep_per_decade=0.0, hysteresis_width_fraction=0.0), 1000.0)
-    positions, voltages = drive(linear, np.concatenate([ramp(0.0, 10.0, 1000), ramp(10.0, 0.0, 1000)]))
+    linear = PiezoStage(
+        dataclasses.replace(params, creep_per_decade=0.0, hysteresis_width_fraction=0.0), 1000.0
+    )
+    positions, voltages = drive(
+        linear, np.concatenate([ramp(0.0, 10.0, 1000), ramp(10.0, 0.0, 1000)])
+    )
     x, v = positions[:, 0, 0], voltages[:, 0, 0]
-    gap = np.interp(500.0, v[top:][::-1], x[top:][::-1]) - np.interp(500.0, v[:top + 1], x[:top + 1])
+    gap = np.interp(500.0, v[top:][::-1], x[top:][::-1]) - np.interp(
+        500.0, v[: top + 1], x[: top + 1]
+    )
     assert abs(gap) < 0.002 * params.stroke_m
 
 
 def test_reversal_gain_is_the_reversible_part(params: StageParams) -> None:
-    """After a reversal the small-signal gain is w0 (the play operators rest until 2 r_1 of travel)."""
+    """After a reversal the small-signal gain is w0 (play operators rest for 2 r_1 of travel)."""
     no_creep = dataclasses.replace(params, creep_per_decade=0.0)
     stage = PiezoStage(no_creep, 1000.0)
     drive(stage, np.concatenate([ramp(0.0, 5.0, 500), hold((5.0, 0.0), 100)]))
@@ -187,7 +214,9 @@ def test_dac_quantisation(params: StageParams) -> None:
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     expected = params.amplifier_gain * round(code_centre / lsb) * lsb
     assert runs[0][1][-1, 0, 0] == pytest.approx(expected, abs=1e-9)
-    assert runs[2][1][-1, 0, 0] - runs[0][1][-1, 0, 0] == pytest.approx(params.amplifier_gain * lsb, abs=1e-9)
+    assert runs[2][1][-1, 0, 0] - runs[0][1][-1, 0, 0] == pytest.approx(
+        params.amplifier_gain * lsb, abs=1e-9
+    )
 
 
 def test_cross_coupling_ratio(params: StageParams) -> None:
@@ -207,25 +236,32 @@ def test_cross_coupling_ratio(params: StageParams) -> None:
 
 @pytest.mark.parametrize("rate_hz", [500.0, 1000.0, 20_000.0])
 def test_resonance_from_small_step(params: StageParams, rate_hz: float) -> None:
-    """0.05 V step (5 V, no slewing): ringing at 400 Hz (2 %), decaying at zeta*omega (5 %), gone by 70 ms."""
+    """
+    0.05 V step (5 V, no slewing).
+
+    Ringing at 400 Hz (2 %), decaying at zeta*omega (5 %), gone by 70 ms.
+    """
     stage = PiezoStage(params, rate_hz)
     positions, _ = drive(stage, hold((0.05, 0.0), int(0.08 * rate_hz)))
     x = positions[:, 0, 0]
-    apparent_hz, decay_per_s = damped_mode(x[int(0.004 * rate_hz):], rate_hz)
-    # sampled at 500 Hz the 400 Hz ringing aliases to 100 Hz: the nearest alias of the true frequency
+    settled = int(0.004 * rate_hz)
+    apparent_hz, decay_per_s = damped_mode(x[settled:], rate_hz)
+    # sampled at 500 Hz the 400 Hz ringing aliases to 100 Hz: the nearest alias of the true
+    # frequency
     candidates = [k * rate_hz + sign * apparent_hz for k in range(3) for sign in (-1, 1)]
     nearest = min(candidates, key=lambda f: abs(f - params.resonance_hz))
     assert abs(nearest - params.resonance_hz) < 0.02 * params.resonance_hz
     expected_decay = params.damping_ratio * 2 * math.pi * params.resonance_hz
     assert abs(decay_per_s - expected_decay) < 0.05 * expected_decay
     ringing = np.abs(x - x[-1])
-    assert ringing[-int(0.01 * rate_hz):].max() < 0.05 * ringing[:int(0.01 * rate_hz)].max()
+    tail = int(0.01 * rate_hz)
+    assert ringing[-tail:].max() < 0.05 * ringing[:tail].max()
 
 
 def test_flexure_discretisation_is_the_matrix_exponential(params: StageParams) -> None:
     omega = 2 * math.pi * params.resonance_hz
     tau = 1 / (2 * math.pi * params.amplifier_bandwidth_hz)
-    a = np.array([[0.0, 1.0], [-omega**2, -2 * params.damping_ratio * omega]])
+    a = np.array([[0.0, 1.0], [-(omega**2), -2 * params.damping_ratio * omega]])
     b = np.array([0.0, omega**2])
     for h in (5e-5, 2e-4, 2e-3):
         augmented = np.zeros((4, 4))  # x, x', constant input, exp(-t/tau) input
@@ -239,15 +275,23 @@ def test_flexure_discretisation_is_the_matrix_exponential(params: StageParams) -
         ramp_aug[2, 3] = 1 / h
         exact_ramp = scipy.linalg.expm(ramp_aug * h)
         disc = flexure_discretisation(params, h)
-        np.testing.assert_allclose(disc.phi, exact[:2, :2], rtol=1e-10, atol=1e-12 * np.abs(exact[:2, :2]).max())
+        np.testing.assert_allclose(
+            disc.phi, exact[:2, :2], rtol=1e-10, atol=1e-12 * np.abs(exact[:2, :2]).max()
+        )
         np.testing.assert_allclose(disc.g_hold, exact[:2, 2], rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(disc.g_exp, exact[:2, 2] - exact[:2, 3], rtol=1e-9, atol=1e-10)
         np.testing.assert_allclose(disc.g_ramp, exact_ramp[:2, 3], rtol=1e-9, atol=1e-10)
 
 
 @pytest.mark.parametrize("rate_hz", [500.0, 1000.0])
-def test_small_signal_response_independent_of_substeps(params: StageParams, rate_hz: float) -> None:
-    """Without slewing or a play operator engaging, the sub-step solution is exact: 1 vs 200 sub-steps."""
+def test_small_signal_response_independent_of_substeps(
+    params: StageParams, rate_hz: float
+) -> None:
+    """
+    Without slewing or a play operator engaging, the sub-step solution is exact.
+
+    1 vs 200 sub-steps.
+    """
     commands = np.concatenate([hold((0.02, 0.03), 10), hold((0.05, 0.01), 20)])
     coarse = PiezoStage(dataclasses.replace(params, internal_rate_hz=1.0), rate_hz)
     fine = PiezoStage(dataclasses.replace(params, internal_rate_hz=200.0 * rate_hz), rate_hz)
@@ -258,10 +302,16 @@ def test_small_signal_response_independent_of_substeps(params: StageParams, rate
 
 
 def test_large_signal_accuracy_of_default_substeps(params: StageParams) -> None:
-    """5 V step (slewing, play operators engaging) at 1 kHz: default sub-steps vs 400 kHz within 0.5 % of the move."""
+    """
+    5 V step (slewing, play operators engaging) at 1 kHz.
+
+    Default sub-steps vs 400 kHz within 0.5 % of the move.
+    """
     commands = hold((5.0, 2.0), 60)
     default_x, _ = drive(PiezoStage(params, 1000.0), commands)
-    reference_x, _ = drive(PiezoStage(dataclasses.replace(params, internal_rate_hz=4e5), 1000.0), commands)
+    reference_x, _ = drive(
+        PiezoStage(dataclasses.replace(params, internal_rate_hz=4e5), 1000.0), commands
+    )
     assert np.abs(default_x - reference_x).max() < 0.005 * np.abs(reference_x[-1]).max()
 
 
@@ -277,7 +327,9 @@ def stationary_readings(params: StageParams) -> tuple[np.ndarray, np.ndarray]:
     return readings, stage.true_position[0]
 
 
-def test_sensor_noise_rms(params: StageParams, stationary_readings: tuple[np.ndarray, np.ndarray]) -> None:
+def test_sensor_noise_rms(
+    params: StageParams, stationary_readings: tuple[np.ndarray, np.ndarray]
+) -> None:
     readings, true_position = stationary_readings
     expected = math.hypot(params.noise_rms, measurement_lsb_m(params) / math.sqrt(12.0))
     for axis in range(2):
@@ -285,7 +337,9 @@ def test_sensor_noise_rms(params: StageParams, stationary_readings: tuple[np.nda
         assert abs(readings[:, axis].mean() - true_position[axis]) < 0.05 * NM
 
 
-def test_adc_lsb_visible(params: StageParams, stationary_readings: tuple[np.ndarray, np.ndarray]) -> None:
+def test_adc_lsb_visible(
+    params: StageParams, stationary_readings: tuple[np.ndarray, np.ndarray]
+) -> None:
     readings, _ = stationary_readings
     lsb = measurement_lsb_m(params)
     assert lsb == pytest.approx(1.52588e-9, rel=1e-5)
@@ -298,8 +352,10 @@ def test_sensor_clips_at_0_and_50_um(params: StageParams) -> None:
     stage = PiezoStage(params, 1000.0)
     drive(stage, np.concatenate([ramp(0.0, 10.0, 100), hold((10.0, 0.0), 50)]))
     assert stage.true_position[0, 0] > 55 * UM
-    top = (params.adc_min_v + (2.0**params.adc_bits - 1) * (params.adc_max_v - params.adc_min_v)
-           / 2.0**params.adc_bits) / params.sensor_gain_v_per_m
+    top = (
+        params.adc_min_v
+        + (2.0**params.adc_bits - 1) * (params.adc_max_v - params.adc_min_v) / 2.0**params.adc_bits
+    ) / params.sensor_gain_v_per_m
     readings = np.array([stage.measure()[0, 0] for _ in range(200)])
     assert np.all(readings == readings[0])  # the noise cannot pull a clipped reading off the end
     assert readings[0] == pytest.approx(top, rel=1e-12)
@@ -316,15 +372,21 @@ def test_measure_draws_one_standard_normal_per_call(params: StageParams) -> None
     drive(stage, hold((4.0, 4.0), 100))
     rng = np.random.Generator(np.random.PCG64(42))
     for _ in range(5):
-        expected = stage_output(stage.state, rng.standard_normal((3, 2)) * params.noise_rms, params)
+        expected = stage_output(
+            stage.state, rng.standard_normal((3, 2)) * params.noise_rms, params
+        )
         np.testing.assert_array_equal(stage.measure(), expected)
 
 
-# ----------------------------------------------------------------------------- reproducibility / batching
+# ---------------------------------------------------------------------- reproducibility / batching
 
 
 def closed_loop_run(stage: PiezoStage, samples: int = 300) -> np.ndarray:
-    """A simple integral loop to 20 um: readings feed back into the commands, so any noise difference shows."""
+    """
+    A simple integral loop to 20 um.
+
+    Readings feed back into the commands, so any noise difference shows.
+    """
     readings = []
     u = np.zeros((stage.batch, 2))
     for _ in range(samples):
@@ -368,10 +430,13 @@ def test_batch_of_one_equals_the_pure_functions(params: StageParams) -> None:
 def test_batched_rows_are_independent_and_equal_single_runs(params: StageParams) -> None:
     rng = np.random.default_rng(9)
     t = np.arange(120)[:, None, None] * 1e-3
-    per_row = 4.0 + rng.uniform(-3.0, 3.0, size=(1, 5, 2)) * np.sin(2 * math.pi * 40 * t + rng.uniform(0, 6, (1, 5, 2)))
+    per_row = 4.0 + rng.uniform(-3.0, 3.0, size=(1, 5, 2)) * np.sin(
+        2 * math.pi * 40 * t + rng.uniform(0, 6, (1, 5, 2))
+    )
     batched, _ = drive(PiezoStage(params, 1000.0, batch=5), per_row)
     for row in range(5):
-        single, _ = drive(PiezoStage(params, 1000.0, batch=1), per_row[:, row:row + 1])
+        column = slice(row, row + 1)
+        single, _ = drive(PiezoStage(params, 1000.0, batch=1), per_row[:, column])
         np.testing.assert_array_equal(batched[:, row], single[:, 0])
     identical, _ = drive(PiezoStage(params, 1000.0, batch=8), np.repeat(per_row[:, :1], 8, axis=1))
     for row in range(1, 8):
@@ -426,10 +491,15 @@ def test_yaml_round_trip(params: StageParams, tmp_path: pathlib.Path) -> None:
     with open(default_stage_yaml(), encoding="utf-8") as stream:
         shipped = yaml.safe_load(stream)
     assert StageParams.from_dict(shipped) == params
-    # every field but the amplifier's input range, which comes from ccc_common.amplifier (one place)
+    # every field but the amplifier's input range, which comes from ccc_common.amplifier (one
+    # place)
     assert set(shipped) | {"amplifier_input_min_v", "amplifier_input_max_v"} == {
-        field.name for field in dataclasses.fields(StageParams)}
-    assert (params.amplifier_input_min_v, params.amplifier_input_max_v) == (AMPLIFIER_INPUT_MIN_V, AMPLIFIER_INPUT_MAX_V)
+        field.name for field in dataclasses.fields(StageParams)
+    }
+    assert (params.amplifier_input_min_v, params.amplifier_input_max_v) == (
+        AMPLIFIER_INPUT_MIN_V,
+        AMPLIFIER_INPUT_MAX_V,
+    )
 
 
 @pytest.mark.parametrize(
@@ -464,3 +534,10 @@ def test_validation_on_replace_and_missing_keys(params: StageParams) -> None:
         StageParams.from_dict(values)
     with pytest.raises(ValueError, match="mapping"):
         StageParams.from_dict([1, 2])
+
+
+def test_the_shipped_stage_model_is_found_by_the_one_config_locator() -> None:
+    from ccc_common.config import config_file
+
+    assert default_stage_yaml() == config_file("ccc_sim", "stage.yaml")
+    assert default_stage_yaml().parent.parent.name == "ccc_sim"

@@ -1,4 +1,6 @@
-"""The backend boundary of the stage driver: read the sensors, write the amplifier, nothing else.
+# SPDX-License-Identifier: Apache-2.0
+"""
+The backend boundary of the stage driver: read the sensors, write the amplifier, nothing else.
 
 A backend is sampled once per control period. ``sample()`` returns the measured position at the
 sampling instant; ``write(volts)`` sets the amplifier input, held (zero-order hold, the DAC) until
@@ -8,6 +10,7 @@ by one period inside ``sample()``, so it sees exactly the command that was held 
 
 ROS-free.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -15,7 +18,6 @@ from typing import Optional, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-
 
 
 class StageBackend(Protocol):
@@ -40,12 +42,20 @@ BACKEND_CLASSES = {"sim": "ccc_stage_driver.sim_backend:SimBackend"}
 BACKENDS = tuple(BACKEND_CLASSES)
 
 
-def make_backend(name: str, control_rate_hz: float, model_file: str, seed: int,
-                 initial_command: NDArray[np.float64]) -> StageBackend:
+def make_backend(
+    name: str,
+    control_rate_hz: float,
+    model_file: str,
+    seed: int,
+    initial_command: NDArray[np.float64],
+) -> StageBackend:
     if name in BACKEND_CLASSES:
         module, cls = BACKEND_CLASSES[name].split(":")
         backend: StageBackend = getattr(importlib.import_module(module), cls)(
-            control_rate_hz, model_file, seed, initial_command)
+            control_rate_hz, model_file, seed, initial_command
+        )
         return backend
-    raise ValueError(f"backend '{name}' is not available; use one of {', '.join(BACKENDS)} "
-                     "(hardware backends plug in behind the same sample()/write() boundary)")
+    raise ValueError(
+        f"backend '{name}' is not available; use one of {', '.join(BACKENDS)} "
+        "(hardware backends plug in behind the same sample()/write() boundary)"
+    )

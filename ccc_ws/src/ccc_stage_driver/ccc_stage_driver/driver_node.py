@@ -1,27 +1,30 @@
-"""``stage_driver``: samples the stage at a fixed rate, publishes ``/stage/position``, applies
-``/stage/command`` through the safety guard, reports on ``/diagnostics`` (docs/interfaces.md).
+"""
+``stage_driver``: the stage sampler, command guard and diagnostics as a ROS 2 node.
+
+It samples the stage at a fixed rate, publishes ``/stage/position``, applies ``/stage/command``
+through the safety guard and reports on ``/diagnostics`` (docs/interfaces.md).
 
 Modes (``mode``, read-only):
-- ``realtime``: a wall-clock timer samples every ``1/control_rate``; the command answering sample k-1
-  is expected before tick k and is held during the period after it. A command that has not arrived
-  by then is counted late (reported on /diagnostics, never dropped from the statistics) and applied
-  when it arrives.
+- ``realtime``: a wall-clock timer samples every ``1/control_rate``; the command answering sample
+  k-1 is expected before tick k and is held during the period after it. A command that has not
+  arrived by then is counted late (reported on /diagnostics, never dropped from the statistics)
+  and applied when it arrives.
 - ``lockstep``: the driver owns ``/clock`` (simulated time). It publishes sample k, waits for the
-  command stamped t_k, then advances the stage one period: runs are deterministic and independent of
-  CPU load. While it waits it re-sends the sample every ``retransmit_period`` (wall clock), so a
-  sample sent before the controller was matched is not lost.
+  command stamped t_k, then advances the stage one period: runs are deterministic and independent
+  of CPU load. While it waits it re-sends the sample every ``retransmit_period`` (wall clock), so
+  a sample sent before the controller was matched is not lost.
 """
+
 from __future__ import annotations
 
-import sys
-import math
-import time
 from collections import deque
+import sys
+import time
 from typing import Any, Mapping, Optional
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
@@ -29,12 +32,19 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from ccc_common import qos, topics
 from ccc_common.node_main import run
-from ccc_common.stamps import NS_PER_S
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
+from ccc_common.stamps import NS_PER_S
 from ccc_stage_driver.backend import make_backend
-from ccc_stage_driver.parameters import (GUARD_PARAMETERS, GUARD_TABLE, NODE_NAME, TABLE,
-                                         guard_config_from_parameters, validate_guard_parameters)
+from ccc_stage_driver.parameters import (
+    guard_config_from_parameters,
+    GUARD_PARAMETERS,
+    GUARD_TABLE,
+    NODE_NAME,
+    TABLE,
+    validate_guard_parameters,
+)
 from ccc_stage_driver.safety import CommandGuard, GuardState
+
 
 def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
     msg = PointStamped()
@@ -45,6 +55,8 @@ def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
 
 
 class StageDriver(Node):
+    """The ``stage_driver`` node: samples, guards and reports (see the module docstring)."""
+
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         declared = declare_table(self, TABLE)
@@ -62,18 +74,32 @@ class StageDriver(Node):
             raise ValueError(f"invalid stage_driver parameters: {reason}")
         config = guard_config_from_parameters(guard_values)
         self.guard = CommandGuard(config, output=np.asarray(config.safe_value))
-        install_validated_parameters(self, GUARD_TABLE, validate_guard_parameters, self._apply_guard)
-        self.backend = make_backend(self.backend_name, self.control_rate, declared["model_file"], declared["seed"],
-                                    self.guard.output)
+        install_validated_parameters(
+            self, GUARD_TABLE, validate_guard_parameters, self._apply_guard
+        )
+        self.backend = make_backend(
+            self.backend_name,
+            self.control_rate,
+            declared["model_file"],
+            declared["seed"],
+            self.guard.output,
+        )
         self.backend.write(self.guard.output)
 
         self.period_ns = NS_PER_S / self.control_rate
         self.k = 0
-        self.sample_stamps: dict[int, int] = {}  # k -> stamp (ns) of the recent samples, for lateness
+        self.sample_stamps: dict[
+            int, int
+        ] = {}  # k -> stamp (ns) of the recent samples, for lateness
         self._published_at: dict[int, float] = {}  # k -> monotonic wall time the sample went out
         self.latencies = deque(maxlen=5000)  # round trips sample -> command (s), the newest
         self.answered_k = -1
-        self.counts = {"samples": 0, "late_commands": 0, "missed_ticks": 0, "unmatched_commands": 0}
+        self.counts = {
+            "samples": 0,
+            "late_commands": 0,
+            "missed_ticks": 0,
+            "unmatched_commands": 0,
+        }
         self._first_tick_ns: Optional[int] = None
         self.finished = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -103,7 +129,9 @@ class StageDriver(Node):
         if self.duration and self._stage_time_ns(self.k) > self.duration * NS_PER_S + 1:
             if not self.finished:
                 self.finished = True
-                self.get_logger().info(f"finished: {self.counts['samples']} samples ({self.duration} s of stage time)")
+                self.get_logger().info(
+                    f"finished: {self.counts['samples']} samples ({self.duration} s of stage time)"
+                )
             return
         stamp_ns = self._stage_time_ns(self.k) if stamp_ns is None else stamp_ns
         measured = self.backend.sample()
@@ -112,7 +140,8 @@ class StageDriver(Node):
         self._published_at.pop(self.k - 64, None)
         self.counts["samples"] += 1
         stamp = Time(nanoseconds=stamp_ns).to_msg()
-        # the sample first: it is on the critical path of the round trip, /clock and the true position are not
+        # the sample first: it is on the critical path of the round trip, /clock and the true
+        # position are not
         self._pending_msg = point_message(stamp, self.frame_id, measured)
         self._position_pub.publish(self._pending_msg)
         self._last_publish_wall = time.monotonic()
@@ -139,18 +168,24 @@ class StageDriver(Node):
         self.answered_k = k
         if k in self._published_at:
             self.latencies.append(time.monotonic() - self._published_at[k])
-        now_s = (self._stage_time_ns(k) if self.mode == "lockstep" else self.get_clock().now().nanoseconds) / NS_PER_S
+        now_s = (
+            self._stage_time_ns(k)
+            if self.mode == "lockstep"
+            else self.get_clock().now().nanoseconds
+        ) / NS_PER_S
         reason = self.guard.offer((msg.vector.x, msg.vector.y), now_s)
         if reason:
-            self.get_logger().error(f"refused command for sample {k}: {reason}; holding the last output",
-                                    throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"refused command for sample {k}: {reason}; holding the last output",
+                throttle_duration_sec=1.0,
+            )
         if self.mode == "lockstep" and k == self.k and not self.finished:
             self.backend.write(self.guard.update(now_s, 1.0 / self.control_rate))
             self.k += 1
             self._sample_and_publish()
 
     def _lockstep_watch(self) -> None:
-        """Start once the subscribers are there; afterwards re-send a sample whose answer is overdue."""
+        """Start once the subscribers are there, then re-send a sample whose answer is overdue."""
         if not self.counts["samples"]:
             if self._position_pub.get_subscription_count() < self.wait_for_subscribers:
                 return
@@ -166,11 +201,13 @@ class StageDriver(Node):
 
     # real time ----------------------------------------------------------------------------------
     def _tick(self) -> None:
-        """Sample k on the wall-clock timer, stamped t_first + k / control_rate.
+        """
+        Sample k on the wall-clock timer, stamped t_first + k / control_rate.
 
         The simulated stage advances one period per tick, so its time is the stamp's time: when the
-        VM stalls and the timer skips ticks (counted in ``missed_ticks``), stage, stamps and reference
-        stay consistent and the run only takes longer (a hardware backend would stamp wall time).
+        VM stalls and the timer skips ticks (counted in ``missed_ticks``), stage, stamps and
+        reference stay consistent and the run only takes longer (a hardware backend would stamp
+        wall time).
         """
         if self.finished:
             return
@@ -179,7 +216,9 @@ class StageDriver(Node):
             self._first_tick_ns = now_ns
         else:
             if self.answered_k < self.k:
-                self.counts["late_commands"] += 1  # the answer to the previous sample missed its period
+                self.counts["late_commands"] += (
+                    1  # the answer to the previous sample missed its period
+                )
             self.k += 1
             behind = (now_ns - self._first_tick_ns) / self.period_ns - self.k
             self.counts["missed_ticks"] = max(self.counts["missed_ticks"], int(behind))
@@ -189,27 +228,59 @@ class StageDriver(Node):
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name="stage_driver: stage", hardware_id=f"{self.backend_name} backend")
+        # /diagnostics is shared by every suite in the domain: the full node name tells them apart
+        status = DiagnosticStatus(
+            name=f"{self.get_fully_qualified_name()}: stage",
+            hardware_id=f"{self.backend_name} backend",
+        )
         if self.guard.state is GuardState.STALE:
-            status.level, status.message = DiagnosticStatus.ERROR, (
-                f"no command for {self.guard.config.timeout} s: output ramping to the safe value")
+            status.level, status.message = (
+                DiagnosticStatus.ERROR,
+                (
+                    f"no command for {self.guard.config.timeout} s: "
+                    "output ramping to the safe value"
+                ),
+            )
         elif self.guard.state is GuardState.RECOVERING:
-            status.level, status.message = DiagnosticStatus.WARN, "commands resumed: output slewing back"
-        elif self.mode == "lockstep" and self.answered_k < self.k and not self.finished and self.k > 0 and \
-                time.monotonic() - self._last_publish_wall > 1.0:
-            status.level, status.message = DiagnosticStatus.WARN, f"lockstep: waiting for the command of sample {self.k}"
+            status.level, status.message = (
+                DiagnosticStatus.WARN,
+                "commands resumed: output slewing back",
+            )
+        elif (
+            self.mode == "lockstep"
+            and self.answered_k < self.k
+            and not self.finished
+            and self.k > 0
+            and time.monotonic() - self._last_publish_wall > 1.0
+        ):
+            status.level, status.message = (
+                DiagnosticStatus.WARN,
+                f"lockstep: waiting for the command of sample {self.k}",
+            )
         else:
-            status.level, status.message = DiagnosticStatus.OK, "finished" if self.finished else "sampling"
+            status.level, status.message = (
+                DiagnosticStatus.OK,
+                "finished" if self.finished else "sampling",
+            )
         samples = self.counts["samples"]
-        values = dict(self.counts, refused_commands=self.guard.refused, mode=self.mode, state=self.guard.state.value,
-                      stale_events=self.guard.stale_events,
-                      late_fraction=self.counts["late_commands"] / samples if samples else 0.0,
-                      stage_time=self._stage_time_ns(self.k) / NS_PER_S,
-                      output_x=self.guard.output[0], output_y=self.guard.output[1])
+        values = dict(
+            self.counts,
+            refused_commands=self.guard.refused,
+            mode=self.mode,
+            state=self.guard.state.value,
+            stale_events=self.guard.stale_events,
+            late_fraction=self.counts["late_commands"] / samples if samples else 0.0,
+            stage_time=self._stage_time_ns(self.k) / NS_PER_S,
+            output_x=self.guard.output[0],
+            output_y=self.guard.output[1],
+        )
         if self.latencies:
             p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99]) * 1e3
-            values.update(latency_p50_ms=round(p50, 4), latency_p99_ms=round(p99, 4),
-                          latency_max_ms=round(max(self.latencies) * 1e3, 4))
+            values.update(
+                latency_p50_ms=round(p50, 4),
+                latency_p99_ms=round(p99, 4),
+                latency_max_ms=round(max(self.latencies) * 1e3, 4),
+            )
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

@@ -1,68 +1,142 @@
-"""The stage driver's parameter table and the command guard it configures (ROS-free).
+# SPDX-License-Identifier: Apache-2.0
+"""
+The stage driver's parameter table and the command guard it configures (ROS-free).
 
 :data:`TABLE` is the one declaration of every ``stage_driver`` parameter (declarations,
 ``config/stage_driver.yaml`` check and docs/interfaces.md come from it); the guard's defaults are
 those of :class:`ccc_stage_driver.safety.GuardConfig`, the voltage ranges the amplifier's
 (:mod:`ccc_common.amplifier`).
 """
+
 from __future__ import annotations
 
 import math
 from typing import Any, Mapping, Optional
 
 from ccc_common.amplifier import AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V
-from ccc_common.parameter_table import ParameterSpec, ParameterTable, names, per_axis
+from ccc_common.parameter_table import names, ParameterSpec, ParameterTable, per_axis
 from ccc_stage_driver.backend import BACKENDS
 from ccc_stage_driver.safety import GuardConfig, validate_guard_config
 
 NODE_NAME = "stage_driver"
 MODES = ("realtime", "lockstep")
 _GUARD = GuardConfig()
-_VOLTS = dict(unit="V", low=AMPLIFIER_INPUT_MIN_V, high=AMPLIFIER_INPUT_MAX_V)
+_VOLTS = {"unit": "V", "low": AMPLIFIER_INPUT_MIN_V, "high": AMPLIFIER_INPUT_MAX_V}
 
 GUARD_TABLE: ParameterTable = (
     *per_axis("u_min", _GUARD.u_min[0], "lowest amplifier input", **_VOLTS),
     *per_axis("u_max", _GUARD.u_max[0], "highest amplifier input", **_VOLTS),
-    ParameterSpec("refuse_margin", _GUARD.refuse_margin, "commands beyond the limits by more than this are refused",
-                  unit="V", low=0.0, high=12.0),
-    ParameterSpec("command_timeout", _GUARD.timeout, "no command for this long: ramp to the safe value, ERROR",
-                  unit="s", low=1e-3, high=60.0),
+    ParameterSpec(
+        "refuse_margin",
+        _GUARD.refuse_margin,
+        "commands beyond the limits by more than this are refused",
+        unit="V",
+        low=0.0,
+        high=12.0,
+    ),
+    ParameterSpec(
+        "command_timeout",
+        _GUARD.timeout,
+        "no command for this long: ramp to the safe value, ERROR",
+        unit="s",
+        low=1e-3,
+        high=60.0,
+    ),
     *per_axis("safe_value", _GUARD.safe_value[0], "output ramped to when commands stop", **_VOLTS),
-    ParameterSpec("ramp_rate", _GUARD.ramp_rate, "slew of the safety ramp and of the recovery", unit="V/s",
-                  low=1e-3, high=1e6),
+    ParameterSpec(
+        "ramp_rate",
+        _GUARD.ramp_rate,
+        "slew of the safety ramp and of the recovery",
+        unit="V/s",
+        low=1e-3,
+        high=1e6,
+    ),
 )
 GUARD_PARAMETERS = tuple(names(GUARD_TABLE))
 
 TABLE: ParameterTable = (
     ParameterSpec("backend", "sim", "stage I/O backend", choices=BACKENDS, read_only=True),
-    ParameterSpec("mode", "realtime", "realtime: wall-clock sampling; lockstep: own /clock, advance on command",
-                  choices=MODES, read_only=True),
-    ParameterSpec("control_rate", 1000.0, "sampling/control rate", unit="Hz", low=100.0, high=50000.0,
-                  read_only=True),
-    ParameterSpec("model_file", "", "sim backend: stage model YAML (empty: ccc_sim's config/stage.yaml)",
-                  read_only=True),
-    ParameterSpec("seed", 0, "sim backend: sensor-noise seed (same seed, same run)", low=0, high=2**31 - 1,
-                  read_only=True),
-    ParameterSpec("duration", 0.0, "stop sampling after this much stage time; 0 runs until stopped", unit="s",
-                  low=0.0, high=1e6, read_only=True),
+    ParameterSpec(
+        "mode",
+        "realtime",
+        "realtime: wall-clock sampling; lockstep: own /clock, advance on command",
+        choices=MODES,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "control_rate",
+        1000.0,
+        "sampling/control rate",
+        unit="Hz",
+        low=100.0,
+        high=50000.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "model_file",
+        "",
+        "sim backend: stage model YAML (empty: ccc_sim's config/stage.yaml)",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "seed",
+        0,
+        "sim backend: sensor-noise seed (same seed, same run)",
+        low=0,
+        high=2**31 - 1,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "duration",
+        0.0,
+        "stop sampling after this much stage time; 0 runs until stopped",
+        unit="s",
+        low=0.0,
+        high=1e6,
+        read_only=True,
+    ),
     ParameterSpec("frame_id", "stage", "frame of the published positions", read_only=True),
-    ParameterSpec("retransmit_period", 0.2, "lockstep: re-send the pending sample after this much wall time",
-                  unit="s", low=0.01, high=10.0, read_only=True),
-    ParameterSpec("wait_for_subscribers", 1, "lockstep: take the first sample only once this many subscriptions "
-                  "(controller, recorder, ...) are matched on stage/position", low=0, high=100, read_only=True),
-    ParameterSpec("start_delay", 0.5, "lockstep: wall time between the subscribers being matched and the first "
-                  "sample, so that they also match the controller's topics", unit="s", low=0.0, high=60.0,
-                  read_only=True),
+    ParameterSpec(
+        "retransmit_period",
+        0.2,
+        "lockstep: re-send the pending sample after this much wall time",
+        unit="s",
+        low=0.01,
+        high=10.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "wait_for_subscribers",
+        1,
+        "lockstep: take the first sample only once this many subscriptions "
+        "(controller, recorder, ...) are matched on stage/position",
+        low=0,
+        high=100,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "start_delay",
+        0.5,
+        "lockstep: wall time between the subscribers being matched and the first "
+        "sample, so that they also match the controller's topics",
+        unit="s",
+        low=0.0,
+        high=60.0,
+        read_only=True,
+    ),
     *GUARD_TABLE,
 )
 
 
 def guard_config_from_parameters(values: Mapping[str, Any]) -> GuardConfig:
-    return GuardConfig(u_min=(float(values["u_min_x"]), float(values["u_min_y"])),
-                       u_max=(float(values["u_max_x"]), float(values["u_max_y"])),
-                       refuse_margin=float(values["refuse_margin"]), timeout=float(values["command_timeout"]),
-                       safe_value=(float(values["safe_value_x"]), float(values["safe_value_y"])),
-                       ramp_rate=float(values["ramp_rate"]))
+    return GuardConfig(
+        u_min=(float(values["u_min_x"]), float(values["u_min_y"])),
+        u_max=(float(values["u_max_x"]), float(values["u_max_y"])),
+        refuse_margin=float(values["refuse_margin"]),
+        timeout=float(values["command_timeout"]),
+        safe_value=(float(values["safe_value_x"]), float(values["safe_value_y"])),
+        ramp_rate=float(values["ramp_rate"]),
+    )
 
 
 def validate_guard_parameters(values: Mapping[str, Any]) -> Optional[str]:

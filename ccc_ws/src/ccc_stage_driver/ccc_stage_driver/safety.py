@@ -1,14 +1,18 @@
-"""What the stage driver does with commands before they reach the amplifier (ROS-free).
-
-- A command with a non-finite component, or outside ``[u_min - refuse_margin, u_max + refuse_margin]``,
-  is refused (counted, the previous output stays): a controller saturates at the limits itself, so a
-  value well beyond them means a broken or mis-configured sender.
-- Every accepted command is clamped to ``[u_min, u_max]`` (the amplifier's input range).
-- When no accepted command arrived for ``timeout`` seconds the output ramps toward ``safe_value`` at
-  ``ramp_rate`` (V/s) and the state is ERROR; when commands resume, the output slews toward them at
-  the same rate (state WARN, "recovering") and then follows them again (OK). The ramp never steps the
-  piezo, which would excite the flexure's resonance.
+# SPDX-License-Identifier: Apache-2.0
 """
+What the stage driver does with commands before they reach the amplifier (ROS-free).
+
+- A command with a non-finite component, or outside
+  ``[u_min - refuse_margin, u_max + refuse_margin]``, is refused (counted, the previous output
+  stays): a controller saturates at the limits itself, so a value well beyond them means a broken
+  or mis-configured sender.
+- Every accepted command is clamped to ``[u_min, u_max]`` (the amplifier's input range).
+- When no accepted command arrived for ``timeout`` seconds the output ramps toward ``safe_value``
+  at ``ramp_rate`` (V/s) and the state is ERROR; when commands resume, the output slews toward them
+  at the same rate (state WARN, "recovering") and then follows them again (OK). The ramp never
+  steps the piezo, which would excite the flexure's resonance.
+"""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -43,21 +47,38 @@ class GuardConfig:
 
 
 def validate_guard_config(config: GuardConfig) -> Optional[str]:
-    numbers = [*config.u_min, *config.u_max, config.refuse_margin, config.timeout, *config.safe_value,
-               config.ramp_rate]
+    numbers = [
+        *config.u_min,
+        *config.u_max,
+        config.refuse_margin,
+        config.timeout,
+        *config.safe_value,
+        config.ramp_rate,
+    ]
     if not all(np.isfinite(numbers)):
         return f"guard settings must be finite numbers, got {config}"
     for axis in range(2):
         if not config.u_min[axis] < config.u_max[axis]:
-            return (f"voltage limits crossed on axis {'xy'[axis]}: u_min={config.u_min[axis]} V must be below "
-                    f"u_max={config.u_max[axis]} V")
+            return (
+                f"voltage limits crossed on axis {'xy'[axis]}: u_min={config.u_min[axis]} V must "
+                "be below "
+                f"u_max={config.u_max[axis]} V"
+            )
         if not config.u_min[axis] <= config.safe_value[axis] <= config.u_max[axis]:
-            return (f"safe_value {config.safe_value[axis]} V on axis {'xy'[axis]} lies outside the voltage limits "
-                    f"{config.u_min[axis]}..{config.u_max[axis]} V; choose a safe value within them")
-    problems = [f"{name} must be {rule}, got {value}" for name, value, ok, rule in (
-        ("refuse_margin", config.refuse_margin, config.refuse_margin >= 0, ">= 0 V"),
-        ("timeout", config.timeout, config.timeout > 0, "> 0 s"),
-        ("ramp_rate", config.ramp_rate, config.ramp_rate > 0, "> 0 V/s")) if not ok]
+            return (
+                f"safe_value {config.safe_value[axis]} V on axis {'xy'[axis]} lies outside the "
+                "voltage limits "
+                f"{config.u_min[axis]}..{config.u_max[axis]} V; choose a safe value within them"
+            )
+    problems = [
+        f"{name} must be {rule}, got {value}"
+        for name, value, ok, rule in (
+            ("refuse_margin", config.refuse_margin, config.refuse_margin >= 0, ">= 0 V"),
+            ("timeout", config.timeout, config.timeout > 0, "> 0 s"),
+            ("ramp_rate", config.ramp_rate, config.ramp_rate > 0, "> 0 V/s"),
+        )
+        if not ok
+    ]
     return "; ".join(problems) or None
 
 
@@ -76,15 +97,21 @@ class CommandGuard:
         self._target = self.output.copy()
 
     def offer(self, command: ArrayLike, now: float) -> Optional[str]:
-        """Take a command (V) received at ``now`` (s). Returns None when accepted, else why it was refused."""
+        """
+        Take a command (V) received at ``now`` (s).
+
+        Returns None when accepted, else why it was refused.
+        """
         u = np.asarray(command, dtype=float).reshape(2)
         lo, hi = np.asarray(self.config.u_min), np.asarray(self.config.u_max)
         margin = self.config.refuse_margin
         if not np.all(np.isfinite(u)):
             reason = f"command {u.tolist()} V is not finite"
         elif np.any(u < lo - margin) or np.any(u > hi + margin):
-            reason = (f"command {u.tolist()} V is outside the limits {lo.tolist()}..{hi.tolist()} V "
-                      f"by more than {margin} V")
+            reason = (
+                f"command {u.tolist()} V is outside the limits {lo.tolist()}..{hi.tolist()} V "
+                f"by more than {margin} V"
+            )
         else:
             reason = None
         if reason:
@@ -98,7 +125,10 @@ class CommandGuard:
 
     def update(self, now: float, dt: float) -> NDArray[np.float64]:
         """The amplifier input to hold for the next ``dt`` seconds (V)."""
-        stale = self._last_accept_time is not None and now - self._last_accept_time > self.config.timeout
+        stale = (
+            self._last_accept_time is not None
+            and now - self._last_accept_time > self.config.timeout
+        )
         if stale and self.state is not GuardState.STALE:
             self.state = GuardState.STALE
             self.stale_events += 1

@@ -1,4 +1,10 @@
-"""The simulated stage behind the driver's backend boundary: the ccc_sim piezo stage, in-process."""
+# SPDX-License-Identifier: Apache-2.0
+"""
+The simulated stage behind the driver's backend boundary.
+
+The ccc_sim piezo stage, in-process.
+"""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,18 +13,27 @@ from typing import Optional
 import numpy as np
 from numpy.typing import NDArray
 
-from ccc_sim.model import PiezoStage, StageParams, default_stage_yaml
+from ccc_sim.model import default_stage_yaml, PiezoStage, StageParams
 
 
 class SimBackend:
     """The ccc_sim piezo stage, one control period per ``sample()``."""
 
-    def __init__(self, control_rate_hz: float, model_file: str = "", seed: int = 0,
-                 initial_command: Optional[NDArray[np.float64]] = None) -> None:
+    def __init__(
+        self,
+        control_rate_hz: float,
+        model_file: str = "",
+        seed: int = 0,
+        initial_command: Optional[NDArray[np.float64]] = None,
+    ) -> None:
         path = Path(model_file) if model_file else default_stage_yaml()
         self.model_file = path
         self.stage = PiezoStage(StageParams.from_yaml(path), control_rate_hz, batch=1, seed=seed)
-        self._held = np.zeros(2) if initial_command is None else np.asarray(initial_command, float).reshape(2)
+        self._held = (
+            np.zeros(2)
+            if initial_command is None
+            else np.asarray(initial_command, float).reshape(2)
+        )
         self._first = True
 
     def sample(self) -> NDArray[np.float64]:

@@ -1,4 +1,6 @@
+# SPDX-License-Identifier: Apache-2.0
 """The command guard: refuse, clamp, stale ramp, recovery (ROS-free)."""
+
 import math
 
 import numpy as np
@@ -19,7 +21,9 @@ def test_accepted_commands_are_clamped_to_the_limits():
     np.testing.assert_array_equal(g.update(0.0, DT), [10.0, 0.0])
 
 
-@pytest.mark.parametrize("command", [(math.nan, 1.0), (1.0, math.inf), (10.6, 1.0), (-0.6, 1.0), (50.0, 50.0)])
+@pytest.mark.parametrize(
+    "command", [(math.nan, 1.0), (1.0, math.inf), (10.6, 1.0), (-0.6, 1.0), (50.0, 50.0)]
+)
 def test_non_finite_and_far_out_of_range_commands_are_refused_and_change_nothing(command):
     g = guard()
     g.offer((2.0, 3.0), 0.0)
@@ -52,12 +56,15 @@ def test_stale_commands_ramp_to_the_safe_value_at_the_ramp_rate_then_recover_wit
     np.testing.assert_allclose(recovering[-1], [1.0, 0.5])
 
 
-@pytest.mark.parametrize("kw, fragment", [
-    ({"u_min": (5.0, 0.0), "u_max": (4.0, 10.0)}, "crossed"),
-    ({"timeout": 0.0}, "timeout"),
-    ({"safe_value": (11.0, 0.0)}, "safe_value"),
-    ({"ramp_rate": math.nan}, "finite"),
-])
+@pytest.mark.parametrize(
+    "kw, fragment",
+    [
+        ({"u_min": (5.0, 0.0), "u_max": (4.0, 10.0)}, "crossed"),
+        ({"timeout": 0.0}, "timeout"),
+        ({"safe_value": (11.0, 0.0)}, "safe_value"),
+        ({"ramp_rate": math.nan}, "finite"),
+    ],
+)
 def test_invalid_guard_settings_are_rejected(kw, fragment):
     with pytest.raises(ValueError, match=fragment):
         GuardConfig(**kw)

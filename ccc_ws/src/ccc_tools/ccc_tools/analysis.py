@@ -1,4 +1,6 @@
-"""Contour and axial errors of a recorded run, computed from the measured positions and the path.
+# SPDX-License-Identifier: Apache-2.0
+"""
+Contour and axial errors of a recorded run, computed from the measured positions and the path.
 
 Given the path geometry (the exact :class:`ccc_paths.path.Path`, or a :class:`PolylinePath` built
 from the sampled ``/ccc/path`` when the exact description is missing) and the measured positions
@@ -14,11 +16,12 @@ and are never scored. Per scored label the statistics are max |x| and RMS sqrt(m
 
 ROS-free: numpy only. SI units throughout (m, s, V); nm only where a report prints.
 """
+
 from __future__ import annotations
 
-import math
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
+import math
 from typing import Any, Optional, Protocol
 
 import numpy as np
@@ -31,7 +34,9 @@ POLYLINE_LABEL = "path"
 ALL_SCORED = "all"
 
 FloatArray = NDArray[np.float64]
-NEAREST_VERTICES = 8  # candidates per point in project_onto_polyline (more than the branches meeting at a corner)
+NEAREST_VERTICES = (
+    8  # candidates per point in project_onto_polyline (more than the branches meeting at a corner)
+)
 
 
 class PathGeometry(Protocol):
@@ -50,18 +55,22 @@ class PathGeometry(Protocol):
 
     def label_at(self, t: ArrayLike) -> NDArray[np.str_]: ...
 
-    def distance(self, points: ArrayLike, labels: Optional[Collection[str]] = None) -> FloatArray: ...
+    def distance(
+        self, points: ArrayLike, labels: Optional[Collection[str]] = None
+    ) -> FloatArray: ...
 
 
 def project_onto_polyline(vertices: ArrayLike, points: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Nearest point on the polyline through ``vertices`` (M, 2) for each of ``points`` (N, 2), and its distance (m).
+    """
+    Nearest point on the polyline through ``vertices`` (M, 2) and its distance (m), per point.
 
-    For the segment V_i -> V_{i+1} the foot of A is
+    ``points`` has shape (N, 2). For the segment V_i -> V_{i+1} the foot of A is
         F = V_i + clip(((A - V_i).(V_{i+1} - V_i)) / |V_{i+1} - V_i|^2, 0, 1) (V_{i+1} - V_i)
-    and the result is the F with the smallest |A - F| over the segments that touch the NEAREST_VERTICES
-    vertices nearest to A (k-d tree). That is the polyline's nearest point whenever it lies on such a
-    segment, which holds for a path sampled finely compared with its radius of curvature (the control-rate
-    samples of a ccc path); repeated consecutive vertices (dwells) are merged first.
+    and the result is the F with the smallest |A - F| over the segments that touch the
+    NEAREST_VERTICES vertices nearest to A (k-d tree). That is the polyline's nearest point
+    whenever it lies on such a segment, which holds for a path sampled finely compared with its
+    radius of curvature (the control-rate samples of a ccc path); repeated consecutive vertices
+    (dwells) are merged first.
     """
     polyline = _points(vertices, "vertices")
     queries = _points(points, "points")
@@ -81,7 +90,11 @@ def project_onto_polyline(vertices: ArrayLike, points: ArrayLike) -> tuple[Float
     starts = polyline[segment]
     deltas = polyline[segment + 1] - starts
     offsets = queries[:, None, :] - starts
-    along = np.clip(np.einsum("nkj,nkj->nk", offsets, deltas) / np.einsum("nkj,nkj->nk", deltas, deltas), 0.0, 1.0)
+    along = np.clip(
+        np.einsum("nkj,nkj->nk", offsets, deltas) / np.einsum("nkj,nkj->nk", deltas, deltas),
+        0.0,
+        1.0,
+    )
     feet = starts + along[..., None] * deltas
     gaps = queries[:, None, :] - feet
     squared = np.einsum("nkj,nkj->nk", gaps, gaps)
@@ -99,12 +112,14 @@ class PolylineSample:
 
 
 class PolylinePath:
-    """The path as the sampled polyline of ``/ccc/path``: vertices (M, 2) m at absolute times (M,) s.
+    """
+    The path as the sampled polyline of ``/ccc/path``: vertices (M, 2) m at absolute times (M,) s.
 
-    P(t) interpolates the vertices linearly in time (exact on the sampling grid) and holds the first /
-    last vertex outside [t_0, t_{M-1}]; the distance is to the polyline. It has no segment labels: every
-    sample in the path's time span is labelled ``path``. With samples at the control rate the chord
-    error is negligible (800 nm circle at 1 Hz sampled at 1 kHz: sagitta c^2 / (8 R) = 2e-12 m).
+    P(t) interpolates the vertices linearly in time (exact on the sampling grid) and holds the
+    first / last vertex outside [t_0, t_{M-1}]; the distance is to the polyline. It has no segment
+    labels: every sample in the path's time span is labelled ``path``. With samples at the control
+    rate the chord error is negligible (800 nm circle at 1 Hz sampled at 1 kHz: sagitta c^2 / (8 R)
+    = 2e-12 m).
     """
 
     def __init__(self, times: ArrayLike, vertices: ArrayLike) -> None:
@@ -112,14 +127,17 @@ class PolylinePath:
         self._vertices = _points(vertices, "vertices")
         if self._times.ndim != 1 or self._times.shape[0] != self._vertices.shape[0]:
             raise ValueError(
-                f"times must be 1-D with one time per vertex, got shapes {self._times.shape} and {self._vertices.shape}"
+                f"times must be 1-D with one time per vertex, got shapes {self._times.shape} and "
+                f"{self._vertices.shape}"
             )
         if self._times.shape[0] == 0:
             raise ValueError("a polyline path needs at least one vertex")
         if not np.all(np.isfinite(self._times)):
             raise ValueError("vertex times must be finite (s)")
         if np.any(np.diff(self._times) < 0.0):
-            raise ValueError("vertex times must not decrease (s); pass the poses in the order of their stamps")
+            raise ValueError(
+                "vertex times must not decrease (s); pass the poses in the order of their stamps"
+            )
 
     @property
     def t0(self) -> float:
@@ -155,12 +173,14 @@ class PolylinePath:
 
 @dataclass(frozen=True)
 class RunSeries:
-    """One run aligned on the measurement stamps (N samples, sorted by stamp).
+    """
+    One run aligned on the measurement stamps (N samples, sorted by stamp).
 
     stamp_ns (N,) int64 absolute ns; t (N,) s since the path start t0; label (N,) segment label;
-    reference (N, 2) P(t) m; measured (N, 2) A m; contour_error (N,) exact eps >= 0 m;
-    command (N, 2) amplifier input V from the ``/stage/command`` carrying the same stamp (NaN where none);
-    controller_eps_n (N,) signed contour error the controller reported for that stamp, m (NaN where none).
+    reference (N, 2) P(t) m; measured (N, 2) A m; contour_error (N,) exact eps >= 0 m; command (N,
+    2) amplifier input V from the ``/stage/command`` carrying the same stamp (NaN where none);
+    controller_eps_n (N,) signed contour error the controller reported for that stamp, m (NaN where
+    none).
     """
 
     stamp_ns: NDArray[np.int64]
@@ -174,7 +194,7 @@ class RunSeries:
 
     @property
     def axial_error(self) -> FloatArray:
-        """e = P - A (N, 2) m, paper section 3.1."""
+        """E = P - A (N, 2) m, paper section 3.1."""
         return self.reference - self.measured
 
     def __len__(self) -> int:
@@ -200,9 +220,17 @@ def _stamps(values: ArrayLike, count: int, what: str) -> NDArray[np.int64]:
 
 
 def _match_by_stamp(
-    stamps_ns: NDArray[np.int64], source_stamps: Optional[ArrayLike], values: Optional[ArrayLike], width: int, what: str
+    stamps_ns: NDArray[np.int64],
+    source_stamps: Optional[ArrayLike],
+    values: Optional[ArrayLike],
+    width: int,
+    what: str,
 ) -> FloatArray:
-    """values of the source whose stamp equals each of stamps_ns (the last one if repeated); NaN where none."""
+    """
+    Values of the source whose stamp equals each of stamps_ns (the last one if repeated).
+
+    NaN where none.
+    """
     matched = np.full((stamps_ns.shape[0], width), np.nan)
     if source_stamps is None or values is None:
         return matched
@@ -212,7 +240,8 @@ def _match_by_stamp(
         return matched
     order = np.argsort(source, kind="stable")
     sorted_stamps, sorted_values = source[order], table[order]
-    # searchsorted 'right' - 1 picks the last of equal stamps: a republished value replaces the first.
+    # searchsorted 'right' - 1 picks the last of equal stamps: a republished value replaces the
+    # first.
     index = np.clip(np.searchsorted(sorted_stamps, stamps_ns, side="right") - 1, 0, None)
     hit = sorted_stamps[index] == stamps_ns
     matched[hit] = sorted_values[index[hit]]
@@ -229,8 +258,11 @@ def align_run(
     contour_stamps_ns: Optional[ArrayLike] = None,
     contour_eps_n: Optional[ArrayLike] = None,
 ) -> RunSeries:
-    """Align measured positions A_k (N, 2) m stamped t_k (N,) ns with the path: P(t_k), labels, exact eps_k
-    (module docstring), plus the commands and the controller's eps_n matched by identical stamp.
+    """
+    Align measured positions A_k (N, 2) m stamped t_k (N,) ns with the path.
+
+    P(t_k), labels, exact eps_k (module docstring), plus the commands and the controller's eps_n
+    matched by identical stamp.
 
     Repeated position stamps keep their first sample (a measurement is taken once).
     """
@@ -262,16 +294,19 @@ def align_run(
         measured=measured,
         contour_error=contour_error,
         command=_match_by_stamp(stamps, command_stamps_ns, commands, 2, "command"),
-        controller_eps_n=_match_by_stamp(stamps, contour_stamps_ns, contour_eps_n, 1, "contour error")[:, 0],
+        controller_eps_n=_match_by_stamp(
+            stamps, contour_stamps_ns, contour_eps_n, 1, "contour error"
+        )[:, 0],
     )
 
 
 @dataclass(frozen=True)
 class SegmentMetrics:
-    """Error statistics over the samples of one label (or ``all`` scored labels), SI (m).
+    """
+    Error statistics over the samples of one label (or ``all`` scored labels), SI (m).
 
-    max = max |x|, rms = sqrt(mean(x^2)); controller_* are over the samples that have a controller value
-    (NaN when none has).
+    max = max |x|, rms = sqrt(mean(x^2)); controller_* are over the samples that have a controller
+    value (NaN when none has).
     """
 
     label: str
@@ -301,14 +336,31 @@ def _metrics(series: RunSeries, rows: NDArray[np.bool_], label: str) -> SegmentM
     x_max, x_rms = _max_rms(axial[:, 0])
     y_max, y_rms = _max_rms(axial[:, 1])
     c_max, c_rms = _max_rms(controller)
-    return SegmentMetrics(label, int(np.count_nonzero(rows)), contour_max, contour_rms, x_max, x_rms,
-                          y_max, y_rms, int(controller.size), c_max, c_rms)
+    return SegmentMetrics(
+        label,
+        int(np.count_nonzero(rows)),
+        contour_max,
+        contour_rms,
+        x_max,
+        x_rms,
+        y_max,
+        y_rms,
+        int(controller.size),
+        c_max,
+        c_rms,
+    )
 
 
 def segment_metrics(series: RunSeries, scored_labels: Sequence[str]) -> list[SegmentMetrics]:
-    """Statistics per scored label present in the run, in the order given, then ``all`` of them together."""
+    """
+    Statistics per scored label present in the run, in the order given.
+
+    ``all`` of them together.
+    """
     if not scored_labels:
-        raise ValueError("scored_labels is empty; pass the labels to score, e.g. ('line', 'circle')")
+        raise ValueError(
+            "scored_labels is empty; pass the labels to score, e.g. ('line', 'circle')"
+        )
     present = [name for name in scored_labels if np.any(series.label == name)]
     if not present:
         raise ValueError(
@@ -321,10 +373,11 @@ def segment_metrics(series: RunSeries, scored_labels: Sequence[str]) -> list[Seg
 
 
 def choose_magnification(max_error: float, extent: float, fraction: float = 0.25) -> float:
-    """Largest factor M from the 1-2-5 series (1, 2, 5, 10, 20, ...) with M * max_error <= fraction * extent.
+    """
+    Largest M from the 1-2-5 series (1, 2, 5, 10, 20, ...) with M * max_error <= fraction * extent.
 
-    So the magnified error of a plot of the path (extent m across) fills at most ``fraction`` of it; 1 when
-    the error is already that large or zero.
+    So the magnified error of a plot of the path (extent m across) fills at most ``fraction`` of
+    it; 1 when the error is already that large or zero.
     """
     for value, what in ((max_error, "max_error"), (extent, "extent"), (fraction, "fraction")):
         if not math.isfinite(value) or value < 0.0:
@@ -338,9 +391,15 @@ def choose_magnification(max_error: float, extent: float, fraction: float = 0.25
     return max(step * decade for step in (1.0, 2.0, 5.0) if step * decade <= limit * (1.0 + 1e-12))
 
 
-def magnified_trace(reference_vertices: ArrayLike, measured: ArrayLike, magnification: float) -> FloatArray:
-    """F + M (A - F) (N, 2) m with F the nearest point of the reference polyline to each A: the actual path with
-    its contour error magnified M times, drawn around the reference (paper figures 5-6)."""
+def magnified_trace(
+    reference_vertices: ArrayLike, measured: ArrayLike, magnification: float
+) -> FloatArray:
+    """
+    F + M (A - F) (N, 2) m with F the nearest point of the reference polyline to each A.
+
+    The actual path with its contour error magnified M times, drawn around the reference (paper
+    figures 5-6).
+    """
     if not math.isfinite(magnification) or magnification <= 0.0:
         raise ValueError(f"magnification must be finite and > 0, got {magnification!r}")
     actual = _points(measured, "measured")

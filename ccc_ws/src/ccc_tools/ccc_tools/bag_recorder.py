@@ -1,4 +1,6 @@
-"""``bag_recorder``: record ROS 2 topics to a rosbag2 bag (MCAP, metadata version 9) without rosbag2.
+# SPDX-License-Identifier: Apache-2.0
+"""
+``bag_recorder``: record ROS 2 topics to a rosbag2 bag (MCAP, metadata version 9) without rosbag2.
 
 For machines that have the rclpy wheels but no rosbag2 (``ros2 bag record`` is the tool of a full
 install and writes the same format). The node subscribes to every wanted topic as soon as a
@@ -13,41 +15,85 @@ bag (summary, footer, metadata.yaml); after SIGKILL every flushed chunk stays re
 Parameters: output (bag folder, read-only), topics (string array), storage ("mcap"),
 max_cache_size (bytes), flush_period (s), discovery_period (s).
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 import importlib
+from pathlib import Path
 import sys
 import time
-from collections.abc import Sequence
-from pathlib import Path
 from typing import Any, Optional
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_endpoint_info import TopicEndpointInfo
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 
 from ccc_common import topics
 from ccc_common.node_main import run
 from ccc_common.parameter_table import ParameterSpec, ParameterTable
 from ccc_common.ros_parameters import declare_table
-from ccc_tools.bagio import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD, MAX_CHUNK_SIZE, BagWriter
+from ccc_tools.bagio import BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD, MAX_CHUNK_SIZE
 
 NODE_NAME = "bag_recorder"
 TABLE: ParameterTable = (
-    ParameterSpec("output", "", "bag folder to create (must not exist); empty: ccc_bag_<date>-<time> in the "
-                  "working directory", read_only=True),
-    ParameterSpec("topics", topics.RECORDED, "topics to record (relative names resolve in the recorder's "
-                  "namespace); each is subscribed once a publisher appears", read_only=True),
-    ParameterSpec("storage", "mcap", "storage plugin: mcap (the only one this recorder writes)", choices=("mcap",),
-                  read_only=True),
-    ParameterSpec("max_cache_size", DEFAULT_CHUNK_SIZE, "bytes of messages held in memory before they are written "
-                  "and flushed as one MCAP chunk", unit="B", low=1, high=MAX_CHUNK_SIZE, read_only=True),
-    ParameterSpec("flush_period", DEFAULT_FLUSH_PERIOD, "longest time a received message stays in memory before "
-                  "its chunk is flushed; bounds what a SIGKILL loses", unit="s", low=0.01, high=60.0,
-                  read_only=True),
-    ParameterSpec("discovery_period", 0.2, "how often the graph is searched for publishers of topics not yet "
-                  "subscribed", unit="s", low=0.01, high=10.0, read_only=True),
+    ParameterSpec(
+        "output",
+        "",
+        "bag folder to create (must not exist); empty: ccc_bag_<date>-<time> in the "
+        "working directory",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "topics",
+        topics.RECORDED,
+        "topics to record (relative names resolve in the recorder's "
+        "namespace); each is subscribed once a publisher appears",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "storage",
+        "mcap",
+        "storage plugin: mcap (the only one this recorder writes)",
+        choices=("mcap",),
+        read_only=True,
+    ),
+    ParameterSpec(
+        "max_cache_size",
+        DEFAULT_CHUNK_SIZE,
+        "bytes of messages held in memory before they are written and flushed as one MCAP chunk",
+        unit="B",
+        low=1,
+        high=MAX_CHUNK_SIZE,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "flush_period",
+        DEFAULT_FLUSH_PERIOD,
+        "longest time a received message stays in memory before "
+        "its chunk is flushed; bounds what a SIGKILL loses",
+        unit="s",
+        low=0.01,
+        high=60.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "discovery_period",
+        0.2,
+        "how often the graph is searched for publishers of topics not yet subscribed",
+        unit="s",
+        low=0.01,
+        high=10.0,
+        read_only=True,
+    ),
 )
 # Subscriber queue: 1 s of messages at the 1 kHz control rate, and more than any latched history
 # (/ccc/reference keeps 256 chunks), so neither a slow callback nor a late join loses a sample.
@@ -56,12 +102,16 @@ _NS_PER_S = 1_000_000_000
 
 
 def _qos_time(nanoseconds: int) -> QosTime:
-    """rmw duration (ns) -> (sec, nsec), as rosbag2 writes it (infinite = 2^63 - 1 ns = 9223372036 s 854775807 ns)."""
+    """
+    Rmw duration (ns) -> (sec, nsec), as rosbag2 writes it.
+
+    Infinite is 2^63 - 1 ns = 9223372036 s 854775807 ns.
+    """
     return QosTime(nanoseconds // _NS_PER_S, nanoseconds % _NS_PER_S)
 
 
 def offered_qos(profile: QoSProfile) -> Qos:
-    """A publisher's offered QoS in the form metadata.yaml records it (enum values are rmw's in both)."""
+    """A publisher's offered QoS as metadata.yaml records it (enum values are rmw's in both)."""
     return Qos(
         history=QosHistory(int(profile.history)),
         depth=int(profile.depth),
@@ -76,8 +126,12 @@ def offered_qos(profile: QoSProfile) -> Qos:
 
 
 def subscription_qos(publishers: Sequence[TopicEndpointInfo]) -> QoSProfile:
-    """The strongest QoS every publisher can serve (what rosbag2's recorder requests):
-    reliable if all offer reliable, else best effort; transient-local if all offer it, else volatile."""
+    """
+    The strongest QoS every publisher can serve (what rosbag2's recorder requests).
+
+    Reliable if all offer reliable, else best effort; transient-local if all offer it, else
+    volatile.
+    """
     reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
     latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
     return QoSProfile(
@@ -89,7 +143,11 @@ def subscription_qos(publishers: Sequence[TopicEndpointInfo]) -> QoSProfile:
 
 
 def message_class(msgtype: str) -> Any:
-    """``pkg/msg/Type`` -> the generated Python class (only what create_subscription needs for its type support)."""
+    """
+    ``pkg/msg/Type`` -> the generated Python class.
+
+    Only what create_subscription needs for its type support.
+    """
     package, kind, name = msgtype.split("/")
     return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
@@ -106,7 +164,9 @@ class BagRecorder(Node):
         declared = declare_table(self, TABLE)
         output = declared["output"] or default_output()
         # relative names resolve in the recorder's namespace, as the suite's own topics do
-        self._wanted: tuple[str, ...] = tuple(self.resolve_topic_name(topic) for topic in declared["topics"])
+        self._wanted: tuple[str, ...] = tuple(
+            self.resolve_topic_name(topic) for topic in declared["topics"]
+        )
         flush_period = float(declared["flush_period"])
         self._bag: Optional[BagWriter] = BagWriter(
             Path(output),
@@ -119,7 +179,9 @@ class BagRecorder(Node):
         self._last_logged_on_disk = 0
         self.get_logger().info(f"recording to {self._bag.folder}: {', '.join(self._wanted)}")
         self._discover()
-        self._discovery_timer = self.create_timer(float(declared["discovery_period"]), self._discover)
+        self._discovery_timer = self.create_timer(
+            float(declared["discovery_period"]), self._discover
+        )
         self._flush_timer = self.create_timer(flush_period / 2.0, self._flush_if_due)
 
     def _discover(self) -> None:
@@ -131,29 +193,41 @@ class BagRecorder(Node):
                 continue
             publishers = self.get_publishers_info_by_topic(topic)
             if not publishers:
-                continue  # only subscribers so far: their QoS says nothing about what will be offered
+                # only subscribers so far: their QoS says nothing about what will be offered
+                continue
             msgtype = types[0]
             if len(types) > 1:
-                self.get_logger().warning(f"{topic} is published with several types {types}; recording {msgtype}")
+                self.get_logger().warning(
+                    f"{topic} is published with several types {types}; recording {msgtype}"
+                )
             try:
                 cls = message_class(msgtype)
             except (ImportError, AttributeError, ValueError) as error:
-                self.get_logger().error(f"not recording {topic}: no Python type support for {msgtype} ({error})")
+                self.get_logger().error(
+                    f"not recording {topic}: no Python type support for {msgtype} ({error})"
+                )
                 self._skipped.add(topic)
                 continue
             type_hash = str(publishers[0].topic_type_hash)
             try:
-                bag.add_topic(topic, msgtype, type_hash=type_hash if type_hash.startswith("RIHS01_") else "",
-                              offered_qos=[offered_qos(p.qos_profile) for p in publishers])
+                bag.add_topic(
+                    topic,
+                    msgtype,
+                    type_hash=type_hash if type_hash.startswith("RIHS01_") else "",
+                    offered_qos=[offered_qos(p.qos_profile) for p in publishers],
+                )
             except ValueError as error:
                 self.get_logger().error(f"not recording {topic}: {error}")
                 self._skipped.add(topic)
                 continue
             qos = subscription_qos(publishers)
             self._recorded[topic] = self.create_subscription(
-                cls, topic, self._receiver(topic), qos, raw=True)
+                cls, topic, self._receiver(topic), qos, raw=True
+            )
             self.get_logger().info(
-                f"subscribed {topic} [{msgtype}] {qos.reliability.name.lower()}/{qos.durability.name.lower()}")
+                f"subscribed {topic} [{msgtype}] "
+                f"{qos.reliability.name.lower()}/{qos.durability.name.lower()}"
+            )
 
     def _receiver(self, topic: str) -> Any:
         def receive(data: bytes) -> None:
@@ -172,6 +246,7 @@ class BagRecorder(Node):
                 if taken is None:
                     break
                 bag.write(topic, log_time_ns, taken[0])
+
         return receive
 
     def _flush_if_due(self) -> None:
@@ -181,7 +256,9 @@ class BagRecorder(Node):
         bag.flush_if_due()
         if bag.messages_on_disk != self._last_logged_on_disk:
             self._last_logged_on_disk = bag.messages_on_disk
-            self.get_logger().debug(f"on disk: {bag.messages_on_disk} messages ({sum(bag.counts.values())} received)")
+            self.get_logger().debug(
+                f"on disk: {bag.messages_on_disk} messages ({sum(bag.counts.values())} received)"
+            )
 
     def close_bag(self) -> None:
         """Write the last chunk, the MCAP summary and metadata.yaml (idempotent)."""

@@ -1,13 +1,15 @@
-"""Reading and writing rosbag2 bags without a ROS installation (the ``rosbags`` library).
+# SPDX-License-Identifier: Apache-2.0
+"""
+Reading and writing rosbag2 bags without a ROS installation (the ``rosbags`` library).
 
-Reading (:class:`BagReader`) accepts what ``ros2 bag record`` and :mod:`ccc_tools.bag_recorder` write:
-a bag folder (``metadata.yaml`` versions 4 to 9, MCAP or sqlite3 storage, optionally compressed),
-a folder without ``metadata.yaml`` (the recorder was killed), or a bare ``.mcap`` / ``.db3`` file,
-including an MCAP file cut off without its summary and footer. Messages are read straight from
-the storage files and matched by topic name only, because in some real bags the QoS written in
-``metadata.yaml`` disagrees with the one in the storage file (``rosbags``' folder reader then
-returns no message at all); only the requested topics are touched, so service-event topics whose
-types no type store knows never get in the way.
+Reading (:class:`BagReader`) accepts what ``ros2 bag record`` and :mod:`ccc_tools.bag_recorder`
+write: a bag folder (``metadata.yaml`` versions 4 to 9, MCAP or sqlite3 storage, optionally
+compressed), a folder without ``metadata.yaml`` (the recorder was killed), or a bare ``.mcap`` /
+``.db3`` file, including an MCAP file cut off without its summary and footer. Messages are read
+straight from the storage files and matched by topic name only, because in some real bags the QoS
+written in ``metadata.yaml`` disagrees with the one in the storage file (``rosbags``' folder reader
+then returns no message at all); only the requested topics are touched, so service-event topics
+whose types no type store knows never get in the way.
 
 Writing (:class:`BagWriter`) produces what Jazzy's ``ros2 bag record -s mcap`` produces: a folder
 with a version 9 ``metadata.yaml`` (offered QoS profiles, RIHS01 type hashes) and one MCAP file
@@ -17,18 +19,18 @@ MCAP chunks that are written and flushed to the file when they reach ``chunk_siz
 
 ROS-free: no rclpy import.
 """
+
 from __future__ import annotations
 
-import sys
-import time
 from collections.abc import Callable, Collection, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
+import sys
+import time
 from typing import Any, Optional, Union
 
-import yaml
 from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.reader import DirectoryReader
@@ -36,14 +38,15 @@ from rosbags.rosbag2.storage_mcap import (
     Channel,
     McapReader,
     McapWriter,
-    Statistics,
     read_sized,
     read_string,
+    Statistics,
     write_channel,
     write_string,
 )
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
+import yaml
 
 from ccc_common import topics
 
@@ -67,10 +70,38 @@ _TOPIC_TYPES = {
     topics.DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     topics.CLOCK: "rosgraph_msgs/msg/Clock",
 }
-CCC_TOPIC_TYPES: dict[str, str] = {topics.resolve(name): msgtype for name, msgtype in _TOPIC_TYPES.items()}
+CCC_TOPIC_TYPES: dict[str, str] = {
+    topics.resolve(name): msgtype for name, msgtype in _TOPIC_TYPES.items()
+}
 CCC_TOPICS: tuple[str, ...] = tuple(CCC_TOPIC_TYPES)
 # /diagnostics and /clock exist in any ROS graph: only these say that a bag recorded a ccc run.
-CCC_SPECIFIC_TOPICS: tuple[str, ...] = tuple(t for t in CCC_TOPICS if t.startswith(("/ccc/", "/stage/")))
+CCC_SPECIFIC_TOPICS: tuple[str, ...] = tuple(
+    t for t in CCC_TOPICS if t.startswith(("/ccc/", "/stage/"))
+)
+# The same, relative: a suite run under ``__ns:=/stage2`` records /stage2/stage/position etc.
+_SPECIFIC_RELATIVE: tuple[str, ...] = tuple(n for n in _TOPIC_TYPES if not n.startswith("/"))
+
+
+def topic_namespace(topic: str) -> Optional[str]:
+    """
+    Return the namespace of a ccc-specific topic, None for any other topic.
+
+    ``/stage2/stage/position`` -> ``/stage2``, ``/ccc/path`` -> ``""``. The relative name at the
+    end of the topic fixes the prefix: no ccc name is the end of another one.
+    """
+    for relative in _SPECIFIC_RELATIVE:
+        if topic == "/" + relative:
+            return ""
+        if topic.endswith("/" + relative) and topic.startswith("/"):
+            return topic[: -len(relative) - 1]
+    return None
+
+
+def ccc_namespaces(topic_names: Collection[str]) -> tuple[str, ...]:
+    """Return every namespace a ccc suite was recorded under, sorted (the root ``""`` first)."""
+    found = {topic_namespace(name) for name in topic_names}
+    return tuple(sorted(ns for ns in found if ns is not None))
+
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_SIZE = 2**20  # bytes: rosbags' McapWriter closes a chunk at this size on its own
@@ -90,7 +121,11 @@ class BagReadError(ValueError):
 
 @dataclass(frozen=True)
 class TopicInfo:
-    """One topic of a bag: name, type (``pkg/msg/Type``), number of readable messages, RIHS01 hash ('' if unknown)."""
+    """
+    One topic of a bag.
+
+    Name, type (``pkg/msg/Type``), number of readable messages, RIHS01 hash ('' if unknown).
+    """
 
     name: str
     msgtype: str
@@ -100,9 +135,13 @@ class TopicInfo:
 
 @dataclass(frozen=True)
 class BagInfo:
-    """What was opened: the path given, the storage files read, how (``layout``), the storage
-    plugin, the ``metadata.yaml`` version (None without one), the topics, and notes on anything
-    unusual (missing metadata, recovered truncated file)."""
+    """
+    What was opened.
+
+    The path given, the storage files read, how (``layout``), the storage plugin, the
+    ``metadata.yaml`` version (None without one), the topics, and notes on anything unusual
+    (missing metadata, recovered truncated file).
+    """
 
     path: Path
     files: tuple[Path, ...]
@@ -121,13 +160,25 @@ class BagInfo:
         return tuple(topic.name for topic in self.topics)
 
     def ccc_topics(self) -> tuple[str, ...]:
-        """The ccc-specific topics (``/ccc/*``, ``/stage/*``) present in the bag."""
-        return tuple(name for name in self.topic_names if name in CCC_SPECIFIC_TOPICS)
+        """
+        Return the ccc-specific topics present in the bag.
+
+        ``/ccc/*``, ``/stage/*``, or the same under a namespace such as ``/stage2/stage/*``.
+        """
+        return tuple(name for name in self.topic_names if topic_namespace(name) is not None)
+
+    def ccc_namespaces(self) -> tuple[str, ...]:
+        """Return the namespaces of the ccc suites in the bag (``""``: the root namespace)."""
+        return ccc_namespaces(self.topic_names)
 
 
 @dataclass(frozen=True)
 class RawMessage:
-    """A serialized (CDR) message: topic, type, log time (ns, when the recorder received it), bytes."""
+    """
+    A serialized (CDR) message.
+
+    Topic, type, log time (ns, when the recorder received it), bytes.
+    """
 
     topic: str
     msgtype: str
@@ -136,7 +187,8 @@ class RawMessage:
 
 
 class _UnfinishedMcapReader(McapReader):
-    """An MCAP file whose writer stopped before writing the summary and footer (killed, power lost).
+    """
+    An MCAP file whose writer stopped before writing the summary and footer (killed, power lost).
 
     The top-level records are walked from the start; the data section ends after the last record
     that lies completely in the file (a chunk cut off in the middle is dropped), then rosbags'
@@ -182,14 +234,17 @@ class _UnfinishedMcapReader(McapReader):
         )
 
     def messages(
-        self, connections: Collection[Connection], start: Optional[int] = None, stop: Optional[int] = None
+        self,
+        connections: Collection[Connection],
+        start: Optional[int] = None,
+        stop: Optional[int] = None,
     ) -> Iterator[tuple[Connection, int, bytes]]:
         # File order: without an index there is no promise that log times increase.
         yield from self.messages_scan(connections, start, stop)
 
 
 def _channel_type_hashes(storage: StorageReader) -> dict[int, str]:
-    """Channel id -> RIHS01 hash from the MCAP channels' ``topic_type_hash`` metadata (Jazzy writes it)."""
+    """Channel id -> RIHS01 hash from the channels' ``topic_type_hash`` (Jazzy writes it)."""
     hashes: dict[int, str] = {}
     if isinstance(storage, McapReader):
         for channel_id, channel in storage.channels.items():
@@ -202,7 +257,8 @@ def _channel_type_hashes(storage: StorageReader) -> dict[int, str]:
 
 
 class BagReader:
-    """Open a bag folder or a bare ``.mcap`` / ``.db3`` file for reading (use as a context manager).
+    """
+    Open a bag folder or a bare ``.mcap`` / ``.db3`` file for reading (use as a context manager).
 
     Raises :class:`BagReadError` (one line: what is wrong, what to do) for anything unreadable.
     """
@@ -231,7 +287,9 @@ class BagReader:
     def _open(self) -> BagInfo:
         path = self.path
         if not path.exists():
-            raise BagReadError(f"{path}: does not exist; pass a rosbag2 bag folder or a .mcap/.db3 file")
+            raise BagReadError(
+                f"{path}: does not exist; pass a rosbag2 bag folder or a .mcap/.db3 file"
+            )
         notes: list[str] = []
         version: Optional[int] = None
         metadata_hashes: dict[str, str] = {}
@@ -244,7 +302,10 @@ class BagReader:
                     directory = DirectoryReader(path)
                     directory.open()
                 except (ReaderError, OSError, KeyError, TypeError, ValueError) as error:
-                    notes.append(f"metadata.yaml not usable ({_one_line(error)}); read the storage files directly")
+                    notes.append(
+                        f"metadata.yaml not usable ({_one_line(error)}); read the storage files "
+                        "directly"
+                    )
                     files = _storage_files_in(path)
                     layout = "folder"
                 else:
@@ -257,22 +318,31 @@ class BagReader:
             else:
                 files = _storage_files_in(path)
                 layout = "folder-without-metadata"
-                notes.append("no metadata.yaml (the recorder did not close the bag): read the storage files directly")
+                notes.append(
+                    "no metadata.yaml (the recorder did not close the bag): read the storage "
+                    "files directly"
+                )
             if not files:
-                what = "an unusable metadata.yaml" if metadata_file.exists() else "no metadata.yaml"
+                what = (
+                    "an unusable metadata.yaml" if metadata_file.exists() else "no metadata.yaml"
+                )
                 raise BagReadError(
-                    f"{path}: folder holds {what} and no .mcap/.db3 file; pass a rosbag2 bag folder"
+                    f"{path}: folder holds {what} and no .mcap/.db3 file; pass a rosbag2 bag "
+                    "folder"
                 )
         else:
             if path.suffix not in (".mcap", ".db3"):
                 raise BagReadError(
-                    f"{path}: not a bag (expected a folder, a .mcap or a .db3 file, got '{path.suffix or 'no suffix'}')"
+                    f"{path}: not a bag (expected a folder, a .mcap or a .db3 file, got "
+                    f"'{path.suffix or 'no suffix'}')"
                 )
             files = [path]
             layout = "file"
         if not self._storages:
             self._storages = [self._open_storage_file(f, notes) for f in files]
-        storages = sorted({"mcap" if isinstance(s, McapReader) else "sqlite3" for s in self._storages})
+        storages = sorted(
+            {"mcap" if isinstance(s, McapReader) else "sqlite3" for s in self._storages}
+        )
         return BagInfo(
             path=path,
             files=tuple(files),
@@ -285,7 +355,10 @@ class BagReader:
 
     def _open_storage_file(self, file: Path, notes: list[str]) -> StorageReader:
         if file.stat().st_size == 0:
-            raise BagReadError(f"{file}: empty file (the recorder wrote nothing, or was killed before its first flush)")
+            raise BagReadError(
+                f"{file}: empty file (the recorder wrote nothing, or was killed before its first "
+                "flush)"
+            )
         storage: StorageReader
         try:
             if file.suffix == ".db3":
@@ -302,16 +375,23 @@ class BagReader:
                     storage.open()
                     dropped = storage.dropped_bytes
                     notes.append(
-                        f"{file.name}: no MCAP summary/footer (the writer was killed); read its complete records"
-                        + (f", dropped the last {dropped} bytes (an unfinished record)" if dropped else "")
+                        f"{file.name}: no MCAP summary/footer (the writer was killed); read its "
+                        "complete records"
+                        + (
+                            f", dropped the last {dropped} bytes (an unfinished record)"
+                            if dropped
+                            else ""
+                        )
                     )
         except ReaderError as error:
             raise BagReadError(
-                f"{file}: unreadable bag file ({_one_line(error)}); record it again or pass another bag"
+                f"{file}: unreadable bag file ({_one_line(error)}); record it again or pass "
+                "another bag"
             ) from None
         except Exception as error:  # corrupt files make the parsers fail in many ways
             raise BagReadError(
-                f"{file}: corrupt bag file ({type(error).__name__}: {_one_line(error)}); record it again or pass another bag"
+                f"{file}: corrupt bag file ({type(error).__name__}: {_one_line(error)}); record "
+                "it again or pass another bag"
             ) from None
         self._stack.callback(storage.close)
         return storage
@@ -328,12 +408,17 @@ class BagReader:
                     or metadata_hashes.get(connection.topic)
                     or (known.type_hash if known else "")
                 )
-                by_name[connection.topic] = TopicInfo(connection.topic, connection.msgtype, count, type_hash)
+                by_name[connection.topic] = TopicInfo(
+                    connection.topic, connection.msgtype, count, type_hash
+                )
         return tuple(by_name[name] for name in sorted(by_name))
 
     def raw_messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
-        """Serialized messages of the given topics, storage file by file (in log-time order within an
-        indexed file, in file order in a recovered one)."""
+        """
+        Serialized messages of the given topics, storage file by file.
+
+        In log-time order within an indexed file, in file order in a recovered one.
+        """
         wanted = set(topics)
         for storage in self._storages:
             connections = [c for c in storage.connections if c.topic in wanted]
@@ -345,28 +430,33 @@ class BagReader:
                     yield RawMessage(connection.topic, connection.msgtype, log_time_ns, payload)
             except ReaderError as error:
                 raise BagReadError(
-                    f"{storage.path}: unreadable messages ({_one_line(error)}); record it again or pass another bag"
+                    f"{storage.path}: unreadable messages ({_one_line(error)}); record it again "
+                    "or pass another bag"
                 ) from None
             except Exception as error:  # a corrupt chunk makes the parsers fail in many ways
                 raise BagReadError(
-                    f"{storage.path}: corrupt messages ({type(error).__name__}: {_one_line(error)}); "
+                    f"{storage.path}: corrupt messages ({type(error).__name__}: "
+                    f"{_one_line(error)}); "
                     "record it again or pass another bag"
                 ) from None
 
     def messages(self, topics: Collection[str]) -> Iterator[tuple[RawMessage, Any]]:
-        """(raw message, decoded message) pairs of the given topics, decoded with the ROS 2 Jazzy type store."""
+        """(raw, decoded) pairs of the given topics, decoded with the ROS 2 Jazzy type store."""
         for raw in self.raw_messages(topics):
             try:
                 decoded = TYPESTORE.deserialize_cdr(raw.data, raw.msgtype)
             except KeyError:
                 raise BagReadError(
-                    f"{self.path}: topic {raw.topic} has type {raw.msgtype}, which is not a ROS 2 Jazzy standard "
-                    f"message; record the ccc topics with their documented types (docs/interfaces.md)"
+                    f"{self.path}: topic {raw.topic} has type {raw.msgtype}, which is not a ROS 2 "
+                    "Jazzy standard "
+                    "message; record the ccc topics with their documented types "
+                    "(docs/interfaces.md)"
                 ) from None
             except Exception as error:  # rosbags raises plain errors for truncated/garbled CDR
                 raise BagReadError(
                     f"{self.path}: a {raw.msgtype} message on {raw.topic} does not decode "
-                    f"({type(error).__name__}: {_one_line(error)}); the bag is corrupt, record it again"
+                    f"({type(error).__name__}: {_one_line(error)}); the bag is corrupt, record it "
+                    "again"
                 ) from None
             yield raw, decoded
 
@@ -376,12 +466,18 @@ def _storage_files_in(folder: Path) -> list[Path]:
 
 
 def _read_metadata(metadata_file: Path) -> tuple[Optional[int], dict[str, str]]:
-    """(version, topic -> type_description_hash) of a ``metadata.yaml``; (None, {}) where unreadable."""
+    """
+    (version, topic -> type_description_hash) of a ``metadata.yaml``.
+
+    (None, {}) where unreadable.
+    """
     try:
         information = yaml.safe_load(metadata_file.read_text())["rosbag2_bagfile_information"]
         version = information.get("version")
         hashes = {
-            entry["topic_metadata"]["name"]: entry["topic_metadata"].get("type_description_hash", "")
+            entry["topic_metadata"]["name"]: entry["topic_metadata"].get(
+                "type_description_hash", ""
+            )
             for entry in information.get("topics_with_message_count") or []
         }
     except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
@@ -399,7 +495,8 @@ def open_bag(path: Union[str, Path]) -> BagReader:
 
 
 class _FlushingMcapWriter(McapWriter):
-    """rosbags' MCAP storage writer plus what Jazzy's MCAP plugin writes and a crash-safe file:
+    """
+    rosbags' MCAP storage writer plus what Jazzy's MCAP plugin writes and a crash-safe file.
 
     - every channel's metadata holds ``topic_type_hash`` (the RIHS01 hash) beside
       ``offered_qos_profiles``, as rosbag2_storage_mcap does;
@@ -421,12 +518,20 @@ class _FlushingMcapWriter(McapWriter):
         write_string(metadata, connection.digest)
         serialization_format = getattr(connection.ext, "serialization_format", "cdr")
         self.channels.append(
-            Channel(connection.id, connection.msgtype, connection.topic, serialization_format, metadata.getvalue())
+            Channel(
+                connection.id,
+                connection.msgtype,
+                connection.topic,
+                serialization_format,
+                metadata.getvalue(),
+            )
         )
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
-    def write(self, connection: Connection, timestamp: int, data: Union[bytes, memoryview]) -> None:
+    def write(
+        self, connection: Connection, timestamp: int, data: Union[bytes, memoryview]
+    ) -> None:
         self.messages_pending += 1
         super().write(connection, timestamp, data)
 
@@ -445,11 +550,13 @@ class _Rosbag2Writer(Writer):
 
 
 class BagWriter:
-    """Write serialized messages to a new rosbag2 bag folder (metadata version 9, MCAP storage).
+    """
+    Write serialized messages to a new rosbag2 bag folder (metadata version 9, MCAP storage).
 
     chunk_size (bytes, 1 .. 2**20): a chunk is written and flushed once it holds this much;
     flush_period (s, > 0): ... or once its oldest message is this old (checked on every write and
-    by :meth:`flush_if_due`); clock: monotonic time source in s (a parameter so tests can drive it).
+    by :meth:`flush_if_due`); clock: monotonic time source in s (a parameter so tests can drive
+    it).
     """
 
     def __init__(
@@ -462,11 +569,27 @@ class BagWriter:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if storage != "mcap":
-            raise ValueError(f"storage must be 'mcap' (the only crash-safe storage this writer has), got {storage!r}")
-        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or not 1 <= chunk_size <= MAX_CHUNK_SIZE:
-            raise ValueError(f"chunk_size must be an integer number of bytes in 1..{MAX_CHUNK_SIZE}, got {chunk_size!r}")
-        if not (isinstance(flush_period, (int, float)) and flush_period > 0.0 and flush_period < float("inf")):
-            raise ValueError(f"flush_period must be a finite number of seconds > 0, got {flush_period!r}")
+            raise ValueError(
+                "storage must be 'mcap' (the only crash-safe storage this writer has), got "
+                f"{storage!r}"
+            )
+        if (
+            isinstance(chunk_size, bool)
+            or not isinstance(chunk_size, int)
+            or not 1 <= chunk_size <= MAX_CHUNK_SIZE
+        ):
+            raise ValueError(
+                f"chunk_size must be an integer number of bytes in 1..{MAX_CHUNK_SIZE}, got "
+                f"{chunk_size!r}"
+            )
+        if not (
+            isinstance(flush_period, (int, float))
+            and flush_period > 0.0
+            and flush_period < float("inf")
+        ):
+            raise ValueError(
+                f"flush_period must be a finite number of seconds > 0, got {flush_period!r}"
+            )
         self.folder = Path(folder)
         self.chunk_size = chunk_size
         self.flush_period = float(flush_period)
@@ -475,13 +598,21 @@ class BagWriter:
         self._connections: dict[str, Connection] = {}
         self.counts: dict[str, int] = {}
         if self.folder.exists():
-            raise ValueError(f"cannot create bag {self.folder}: it exists already; choose a new output folder")
+            raise ValueError(
+                f"cannot create bag {self.folder}: it exists already; choose a new output folder"
+            )
         self._writer = _Rosbag2Writer(self.folder, version=9, storage_plugin=StoragePlugin.MCAP)
         try:
             self._writer.open()
         except (WriterError, OSError) as error:
-            reason = error.strerror if isinstance(error, OSError) and error.strerror else _one_line(error)
-            raise ValueError(f"cannot create bag {self.folder}: {reason}; choose a writable, new output folder") from None
+            reason = (
+                error.strerror
+                if isinstance(error, OSError) and error.strerror
+                else _one_line(error)
+            )
+            raise ValueError(
+                f"cannot create bag {self.folder}: {reason}; choose a writable, new output folder"
+            ) from None
 
     @property
     def _storage(self) -> _FlushingMcapWriter:
@@ -496,7 +627,7 @@ class BagWriter:
 
     @property
     def messages_on_disk(self) -> int:
-        """Messages in chunks already flushed to the file (what a SIGKILL now would leave readable)."""
+        """Messages in chunks already flushed to the file (what a SIGKILL now leaves readable)."""
         return self._storage.messages_on_disk
 
     @property
@@ -508,9 +639,15 @@ class BagWriter:
     def topics(self) -> tuple[str, ...]:
         return tuple(self._connections)
 
-    def add_topic(self, topic: str, msgtype: str, *, type_hash: str = "", offered_qos: Sequence[Qos] = ()) -> None:
-        """Declare a topic before writing to it: type ``pkg/msg/Type``, RIHS01 hash of the publishers
-        ('' = compute it from the Jazzy type store), their offered QoS profiles (for ``metadata.yaml``)."""
+    def add_topic(
+        self, topic: str, msgtype: str, *, type_hash: str = "", offered_qos: Sequence[Qos] = ()
+    ) -> None:
+        """
+        Declare a topic before writing to it.
+
+        Type ``pkg/msg/Type``, RIHS01 hash of the publishers ('' = compute it from the Jazzy type
+        store), their offered QoS profiles (for ``metadata.yaml``).
+        """
         if topic in self._connections:
             raise ValueError(f"topic {topic} is already in bag {self.folder}; add each topic once")
         known = msgtype in TYPESTORE.fielddefs
@@ -518,10 +655,14 @@ class BagWriter:
             msgdef, _ = TYPESTORE.generate_msgdef(msgtype, ros_version=2)
             rihs01 = type_hash or TYPESTORE.hash_rihs01(msgtype)
         elif type_hash:
-            msgdef, rihs01 = "", type_hash  # rosbag2 also records types whose definition it cannot find
+            msgdef, rihs01 = (
+                "",
+                type_hash,
+            )  # rosbag2 also records types whose definition it cannot find
         else:
             raise ValueError(
-                f"type {msgtype} of topic {topic} is not a ROS 2 Jazzy standard message; pass the publisher's type_hash"
+                f"type {msgtype} of topic {topic} is not a ROS 2 Jazzy standard message; pass the "
+                "publisher's type_hash"
             )
         self._connections[topic] = self._writer.add_connection(
             topic, msgtype, msgdef=msgdef, rihs01=rihs01, offered_qos_profiles=list(offered_qos)
@@ -529,10 +670,12 @@ class BagWriter:
         self.counts[topic] = 0
 
     def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        """Append one serialized message received at ``log_time_ns`` (ns since the epoch of the recorder's clock)."""
+        """Append one serialized message received at ``log_time_ns`` (ns, the recorder's clock)."""
         connection = self._connections.get(topic)
         if connection is None:
-            raise ValueError(f"topic {topic} was not added to bag {self.folder}; call add_topic first")
+            raise ValueError(
+                f"topic {topic} was not added to bag {self.folder}; call add_topic first"
+            )
         if log_time_ns < 0:
             raise ValueError(f"log time must be >= 0 ns, got {log_time_ns}")
         storage = self._storage
@@ -548,7 +691,11 @@ class BagWriter:
             self.flush_if_due()
 
     def flush_if_due(self) -> bool:
-        """Write the pending chunk if its oldest message is ``flush_period`` old; True if it did."""
+        """
+        Write the pending chunk if its oldest message is ``flush_period`` old.
+
+        True if it did.
+        """
         storage = self._storage
         if storage.messages_pending and self._pending_since is not None:
             if self._clock() - self._pending_since >= self.flush_period:

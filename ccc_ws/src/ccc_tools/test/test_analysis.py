@@ -1,4 +1,10 @@
-"""ccc_tools.analysis: exact contour/axial errors from measured positions, statistics, figure helpers."""
+# SPDX-License-Identifier: Apache-2.0
+"""
+ccc_tools.analysis.
+
+Exact contour/axial errors from measured positions, statistics, figure helpers.
+"""
+
 from __future__ import annotations
 
 import math
@@ -6,15 +12,15 @@ import math
 import numpy as np
 import pytest
 
-from ccc_paths.path import ArcSegment, LineSegment, ContourPath
+from ccc_paths.path import ArcSegment, ContourPath, LineSegment
 from ccc_tools.analysis import (
     AFTER_END,
+    align_run,
     ALL_SCORED,
     BEFORE_START,
-    PolylinePath,
-    align_run,
     choose_magnification,
     magnified_trace,
+    PolylinePath,
     project_onto_polyline,
     segment_metrics,
 )
@@ -27,11 +33,20 @@ RATE_NS = 1_000_000  # 1 kHz
 
 
 def line_then_circle() -> ContourPath:
-    """A 45 deg line of 400 nm in 1 s ending on the circle's bottom point, then two CCW turns in 2 s."""
+    """
+    A 45 deg line of 400 nm in 1 s ending on the circle's bottom point.
+
+    Two CCW turns in 2 s.
+    """
     end = (CENTER[0], CENTER[1] - RADIUS)
     start = (end[0] - RADIUS * math.cos(math.pi / 4), end[1] - RADIUS * math.sin(math.pi / 4))
-    return ContourPath([LineSegment(start, end, 1.0, "line"),
-                 ArcSegment(CENTER, RADIUS, -math.pi / 2, 4 * math.pi, 2.0, "circle")], t0=50.0)
+    return ContourPath(
+        [
+            LineSegment(start, end, 1.0, "line"),
+            ArcSegment(CENTER, RADIUS, -math.pi / 2, 4 * math.pi, 2.0, "circle"),
+        ],
+        t0=50.0,
+    )
 
 
 def stamps(first_ms: int, last_ms: int) -> np.ndarray:
@@ -42,7 +57,9 @@ def test_projection_onto_a_polyline_finds_the_foot_on_the_nearest_segment() -> N
     square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=float)
     points = np.array([[0.5, -0.2], [1.3, 0.4], [0.2, 1.1], [2.0, 2.0], [0.5, 0.6]])
     nearest, distance = project_onto_polyline(square, points)
-    np.testing.assert_allclose(nearest, [[0.5, 0.0], [1.0, 0.4], [0.2, 1.0], [1.0, 1.0], [0.5, 1.0]], atol=1e-15)
+    np.testing.assert_allclose(
+        nearest, [[0.5, 0.0], [1.0, 0.4], [0.2, 1.0], [1.0, 1.0], [0.5, 1.0]], atol=1e-15
+    )
     np.testing.assert_allclose(distance, [0.2, 0.3, 0.1, math.sqrt(2.0), 0.4], atol=1e-15)
 
 
@@ -58,11 +75,15 @@ def test_projection_merges_repeated_vertices_and_handles_a_single_point() -> Non
 
 def test_projection_onto_a_finely_sampled_circle_matches_eq_1() -> None:
     angles = np.linspace(0.0, 2 * math.pi, 1001)
-    circle = np.stack([CENTER[0] + RADIUS * np.cos(angles), CENTER[1] + RADIUS * np.sin(angles)], axis=-1)
+    circle = np.stack(
+        [CENTER[0] + RADIUS * np.cos(angles), CENTER[1] + RADIUS * np.sin(angles)], axis=-1
+    )
     rng = np.random.default_rng(3)
     phi = rng.uniform(0, 2 * math.pi, 500)
     radius = RADIUS + rng.uniform(-30, 30, 500) * NM
-    points = np.stack([CENTER[0] + radius * np.cos(phi), CENTER[1] + radius * np.sin(phi)], axis=-1)
+    points = np.stack(
+        [CENTER[0] + radius * np.cos(phi), CENTER[1] + radius * np.sin(phi)], axis=-1
+    )
     _, distance = project_onto_polyline(circle, points)
     # Chord sagitta of this polyline: (2 pi R / 1000)^2 / (8 R) = 2e-12 m.
     np.testing.assert_allclose(distance, np.abs(radius - RADIUS), atol=3e-12)
@@ -82,17 +103,27 @@ def test_contour_and_axial_errors_of_known_offsets_on_line_and_circle() -> None:
     tau = t[on_circle] - 51.0
     angle = -math.pi / 2 + 2 * math.pi * tau
     ripple = 4 * NM * np.sin(2 * math.pi * 5 * tau)
-    measured[on_circle] = np.stack([CENTER[0] + (RADIUS + ripple) * np.cos(angle),
-                                    CENTER[1] + (RADIUS + ripple) * np.sin(angle)], axis=-1)
+    measured[on_circle] = np.stack(
+        [
+            CENTER[0] + (RADIUS + ripple) * np.cos(angle),
+            CENTER[1] + (RADIUS + ripple) * np.sin(angle),
+        ],
+        axis=-1,
+    )
     measured[t > 53.0] += 80 * NM  # off the path after the end: must not be scored
 
     series = align_run(path, t_ns, measured)
     assert series.label[0] == BEFORE_START and series.label[-1] == AFTER_END
     np.testing.assert_allclose(series.t[[0, -1]], [-0.2, 3.2], atol=1e-12)
     np.testing.assert_allclose(series.contour_error[series.label == "line"], 3 * NM, atol=1e-14)
-    np.testing.assert_allclose(series.contour_error[series.label == "circle"], np.abs(ripple), atol=1e-14)
-    np.testing.assert_allclose(series.axial_error[series.label == "line"], np.tile(-3 * NM * normal, (1000, 1)),
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        series.contour_error[series.label == "circle"], np.abs(ripple), atol=1e-14
+    )
+    np.testing.assert_allclose(
+        series.axial_error[series.label == "line"],
+        np.tile(-3 * NM * normal, (1000, 1)),
+        atol=1e-14,
+    )
 
     metrics = {m.label: m for m in segment_metrics(series, ("line", "circle"))}
     assert metrics["line"].samples == 1000 and metrics["circle"].samples == 2001
@@ -103,9 +134,13 @@ def test_contour_and_axial_errors_of_known_offsets_on_line_and_circle() -> None:
     assert metrics["circle"].contour_rms == pytest.approx(np.sqrt(np.mean(ripple**2)), abs=1e-14)
     radial_x = ripple * np.cos(angle)
     assert metrics["circle"].axial_x_max == pytest.approx(np.max(np.abs(radial_x)), abs=1e-14)
-    assert metrics["circle"].axial_y_rms == pytest.approx(np.sqrt(np.mean((ripple * np.sin(angle)) ** 2)), abs=1e-14)
+    assert metrics["circle"].axial_y_rms == pytest.approx(
+        np.sqrt(np.mean((ripple * np.sin(angle)) ** 2)), abs=1e-14
+    )
     everything = np.concatenate([np.full(1000, 3 * NM), np.abs(ripple)])
-    assert metrics[ALL_SCORED].contour_rms == pytest.approx(np.sqrt(np.mean(everything**2)), abs=1e-14)
+    assert metrics[ALL_SCORED].contour_rms == pytest.approx(
+        np.sqrt(np.mean(everything**2)), abs=1e-14
+    )
     assert math.isnan(metrics["line"].controller_max) and metrics["line"].controller_samples == 0
 
 
@@ -117,26 +152,40 @@ def test_commands_and_controller_errors_are_matched_by_identical_stamp() -> None
     commands = np.stack([np.arange(50) * 0.1, -np.arange(50) * 0.1], axis=-1)
     contour_ns = np.concatenate([t_ns[:10], t_ns[:1]])  # the first stamp republished
     eps_n = np.concatenate([np.arange(10) * NM, [-7 * NM]])
-    series = align_run(path, t_ns[::-1], measured[::-1], command_stamps_ns=command_ns, commands=commands,
-                       contour_stamps_ns=contour_ns, contour_eps_n=eps_n)
+    series = align_run(
+        path,
+        t_ns[::-1],
+        measured[::-1],
+        command_stamps_ns=command_ns,
+        commands=commands,
+        contour_stamps_ns=contour_ns,
+        contour_eps_n=eps_n,
+    )
     np.testing.assert_array_equal(series.stamp_ns, t_ns)  # sorted by stamp
     np.testing.assert_allclose(series.command[::2], commands)
     assert np.all(np.isnan(series.command[1::2]))
-    np.testing.assert_allclose(series.controller_eps_n[:10], np.concatenate([[-7 * NM], np.arange(1, 10) * NM]))
+    np.testing.assert_allclose(
+        series.controller_eps_n[:10], np.concatenate([[-7 * NM], np.arange(1, 10) * NM])
+    )
     assert np.all(np.isnan(series.controller_eps_n[10:]))
     metrics = segment_metrics(series, ("line",))[0]
     assert metrics.controller_samples == 10
     assert metrics.controller_max == pytest.approx(9 * NM)
-    assert metrics.controller_rms == pytest.approx(math.sqrt((49 + sum(k * k for k in range(1, 10))) / 10) * NM)
+    assert metrics.controller_rms == pytest.approx(
+        math.sqrt((49 + sum(k * k for k in range(1, 10))) / 10) * NM
+    )
 
 
 def test_polyline_fallback_interpolates_in_time_and_measures_distance() -> None:
     times = np.array([10.0, 11.0, 12.0])
     polyline = PolylinePath(times, [[0.0, 0.0], [1e-6, 0.0], [1e-6, 1e-6]])
-    np.testing.assert_allclose(polyline.sample([9.0, 10.5, 11.25, 13.0]).position,
-                               [[0, 0], [0.5e-6, 0], [1e-6, 0.25e-6], [1e-6, 1e-6]])
-    series = align_run(polyline, np.array([10_500_000_000, 11_500_000_000]),
-                       [[0.5e-6, 2e-9], [1.003e-6, 0.5e-6]])
+    np.testing.assert_allclose(
+        polyline.sample([9.0, 10.5, 11.25, 13.0]).position,
+        [[0, 0], [0.5e-6, 0], [1e-6, 0.25e-6], [1e-6, 1e-6]],
+    )
+    series = align_run(
+        polyline, np.array([10_500_000_000, 11_500_000_000]), [[0.5e-6, 2e-9], [1.003e-6, 0.5e-6]]
+    )
     np.testing.assert_allclose(series.contour_error, [2e-9, 3e-9], rtol=1e-9)
     assert list(series.label) == ["path", "path"]
 

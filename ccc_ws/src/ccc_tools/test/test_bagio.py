@@ -1,26 +1,36 @@
-"""ccc_tools.bagio: reading real rosbag2 bags in every layout, writing Jazzy-style MCAP bags, crash recovery."""
+# SPDX-License-Identifier: Apache-2.0
+"""
+ccc_tools.bagio.
+
+Reading real rosbag2 bags in every layout, writing Jazzy-style MCAP bags, crash recovery.
+"""
+
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-import yaml
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.rosbag2 import Writer as RosbagsWriter
+import yaml
 
-from ccc_tools.bagio import TYPESTORE, BagReader, BagReadError, BagWriter
+from ccc_tools.bagio import BagReader, BagReadError, BagWriter, TYPESTORE
 
 # shared/ lies beside the checkout (here and in CI); CCC_ROSBAG2_FIXTURES overrides it
-FIXTURES = Path(os.environ.get("CCC_ROSBAG2_FIXTURES")
-                or Path(__file__).resolve().parents[4].parent / "shared" / "fixtures" / "rosbag2")
+FIXTURES = Path(
+    os.environ.get("CCC_ROSBAG2_FIXTURES")
+    or Path(__file__).resolve().parents[4].parent / "shared" / "fixtures" / "rosbag2"
+)
 FIXTURE_FOLDERS = sorted(p.parent for p in FIXTURES.rglob("metadata.yaml"))
 FIXTURE_FILES = sorted([*FIXTURES.rglob("*.mcap"), *FIXTURES.rglob("*.db3")])
-needs_fixtures = pytest.mark.skipif(not FIXTURES.exists(), reason="shared rosbag2 fixtures not present")
+needs_fixtures = pytest.mark.skipif(
+    not FIXTURES.exists(), reason="shared rosbag2 fixtures not present"
+)
 
 POINT = "geometry_msgs/msg/PointStamped"
 STRING = "std_msgs/msg/String"
@@ -28,8 +38,10 @@ T = TYPESTORE.types
 
 
 def point_message(k: int) -> bytes:
-    """PointStamped stamped k ms with x = k nm, serialized (CDR)."""
-    header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](k // 1000, (k % 1000) * 1_000_000), "stage")
+    """Serialize (CDR) a PointStamped stamped k ms with x = k nm."""
+    header = T["std_msgs/msg/Header"](
+        T["builtin_interfaces/msg/Time"](k // 1000, (k % 1000) * 1_000_000), "stage"
+    )
     message = T[POINT](header, T["geometry_msgs/msg/Point"](k * 1e-9, 0.0, 0.0))
     return bytes(TYPESTORE.serialize_cdr(message, POINT))
 
@@ -73,14 +85,19 @@ def test_topics_beside_service_events_read_without_touching_them(storage: str) -
     assert topics["/test_service1/_service_event"].message_count == 4
     assert [m.topic for m in messages].count("/test_topic1") == 1
     assert len(messages) == 2
-    assert topics["/test_topic1"].type_hash == "RIHS01_eee55533636293ac7c94c62432eedb5777eb849847d2a17b4dcead8c4a20ab32"
+    assert (
+        topics["/test_topic1"].type_hash
+        == "RIHS01_eee55533636293ac7c94c62432eedb5777eb849847d2a17b4dcead8c4a20ab32"
+    )
 
 
 def write_bag(folder: Path, count: int, **options: object) -> BagWriter:
     writer = BagWriter(folder, **options)  # type: ignore[arg-type]
     writer.add_topic("/stage/position", POINT)
     writer.add_topic("/ccc/path_description", STRING)
-    writer.write("/ccc/path_description", 1, bytes(TYPESTORE.serialize_cdr(T[STRING]("{}"), STRING)))
+    writer.write(
+        "/ccc/path_description", 1, bytes(TYPESTORE.serialize_cdr(T[STRING]("{}"), STRING))
+    )
     for k in range(count):
         writer.write("/stage/position", 1_000_000 * (k + 1), point_message(k))
     return writer
@@ -89,19 +106,26 @@ def write_bag(folder: Path, count: int, **options: object) -> BagWriter:
 def test_written_bag_is_version_9_mcap_with_type_hashes_and_reads_back(tmp_path: Path) -> None:
     folder = tmp_path / "run"
     write_bag(folder, 300).close()
-    metadata = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    metadata = yaml.safe_load((folder / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"
+    ]
     assert metadata["version"] == 9
     assert metadata["storage_identifier"] == "mcap"
     assert metadata["message_count"] == 301
     topics = {t["topic_metadata"]["name"]: t for t in metadata["topics_with_message_count"]}
     assert topics["/stage/position"]["message_count"] == 300
-    assert topics["/stage/position"]["topic_metadata"]["type_description_hash"] == TYPESTORE.hash_rihs01(POINT)
+    assert topics["/stage/position"]["topic_metadata"][
+        "type_description_hash"
+    ] == TYPESTORE.hash_rihs01(POINT)
     with BagReader(folder) as reader:
         xs = [message.point.x for _, message in reader.messages(["/stage/position"])]
     assert xs == pytest.approx([k * 1e-9 for k in range(300)], abs=0.0)
-    # The hash in the MCAP channel metadata (what Jazzy's MCAP plugin writes), read from the bare file.
+    # The hash in the MCAP channel metadata (what Jazzy's MCAP plugin writes), read from the bare
+    # file.
     with BagReader(folder / "run.mcap") as bare:
-        assert {t.name: t.type_hash for t in bare.info.topics}["/stage/position"] == TYPESTORE.hash_rihs01(POINT)
+        assert {t.name: t.type_hash for t in bare.info.topics}[
+            "/stage/position"
+        ] == TYPESTORE.hash_rihs01(POINT)
     # An independent reader (rosbags' own folder reader) agrees.
     with RosbagsReader(folder) as independent:
         assert sum(1 for _ in independent.messages()) == 301
@@ -151,14 +175,19 @@ def test_killed_writer_leaves_every_flushed_message_readable(tmp_path: Path) -> 
         "os._exit(0)\n"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), *sys.path]))
-    result = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+    result = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True
+    )
     on_disk, pending = map(int, result.stdout.split())
     assert on_disk > 0 and pending > 0 and on_disk + pending == 1001
     assert not (folder / "metadata.yaml").exists()
     for opened in (folder, folder / "killed.mcap"):
         with BagReader(opened) as reader:
             assert reader.info.message_count == on_disk
-            assert sum(1 for _ in reader.messages(["/stage/position", "/ccc/path_description"])) == on_disk
+            assert (
+                sum(1 for _ in reader.messages(["/stage/position", "/ccc/path_description"]))
+                == on_disk
+            )
             assert any("no MCAP summary/footer" in note for note in reader.info.notes)
 
 
@@ -177,7 +206,10 @@ def test_file_cut_inside_a_chunk_keeps_the_chunks_before_the_cut(tmp_path: Path)
         cut.write_bytes(whole[: (size + next_size) // 2])  # half of the next chunk written
         with BagReader(cut) as reader:
             assert reader.info.message_count == on_disk
-            assert sum(1 for _ in reader.raw_messages(["/stage/position", "/ccc/path_description"])) == on_disk
+            assert (
+                sum(1 for _ in reader.raw_messages(["/stage/position", "/ccc/path_description"]))
+                == on_disk
+            )
 
 
 def one_line_error(path: Path) -> str:
@@ -216,7 +248,10 @@ def test_garbled_message_is_reported_not_crashed_on(tmp_path: Path) -> None:
     writer.add_topic("/stage/position", POINT)
     writer.write("/stage/position", 1, b"\x00\x01\x00\x00\x01")
     writer.close()
-    with BagReader(tmp_path / "run") as reader, pytest.raises(BagReadError, match="does not decode"):
+    with (
+        BagReader(tmp_path / "run") as reader,
+        pytest.raises(BagReadError, match="does not decode"),
+    ):
         list(reader.messages(["/stage/position"]))
 
 
@@ -266,7 +301,9 @@ def test_writer_rejects_bad_arguments(tmp_path: Path) -> None:
     shutil.rmtree(tmp_path / "b")
 
 
-@pytest.mark.parametrize("mode", [CompressionMode.MESSAGE, CompressionMode.FILE, CompressionMode.STORAGE])
+@pytest.mark.parametrize(
+    "mode", [CompressionMode.MESSAGE, CompressionMode.FILE, CompressionMode.STORAGE]
+)
 def test_compressed_bags_read_back(tmp_path: Path, mode: CompressionMode) -> None:
     folder = tmp_path / "compressed"
     writer = RosbagsWriter(folder, version=9, storage_plugin=StoragePlugin.MCAP)
