@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """The suite description shared by the launch file and ccc_bringup (ROS-free parts)."""
 
+import ast
 from pathlib import Path
 
 import pytest
@@ -115,5 +116,12 @@ def test_start_suite_and_the_cli_pass_the_namespace(monkeypatch):
 
 def test_the_launch_file_declares_the_namespace_and_needs_no_bag_library():
     source = (Path(__file__).resolve().parents[1] / "launch" / "ccc_suite.launch.py").read_text()
-    assert '"namespace", default_value=""' in source and "namespace=namespace or None" in source
+    declared = {
+        call.args[0].value: {k.arg: getattr(k.value, "value", None) for k in call.keywords}
+        for call in ast.walk(ast.parse(source))
+        if isinstance(call, ast.Call)
+        and getattr(call.func, "id", "") == "DeclareLaunchArgument"
+    }
+    assert declared["namespace"]["default_value"] == "" and "lockstep" in declared
+    assert "namespace=namespace or None" in source
     assert "topics.CLOCK" in source and "ccc_tools" not in source and "rosbags" not in source
