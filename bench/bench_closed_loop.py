@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Benchmarks of the closed loop (results are written down in docs/performance.md).
 
 1. offline: plant + controller steps per second, one run and batched (B gain sets in one batch),

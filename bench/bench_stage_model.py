@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Speed (and, with --accuracy, accuracy) of the simulated piezo stage ``ccc_sim.model``.
 
 Speed: plant steps per second (stages x control periods per CPU second) on one core at a

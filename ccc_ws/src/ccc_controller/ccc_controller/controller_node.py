@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """
 ``ccc_controller``: the cross-coupling contour controller as a ROS 2 node (docs/interfaces.md).
 

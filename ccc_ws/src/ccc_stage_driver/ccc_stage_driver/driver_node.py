@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """
 ``stage_driver``: the stage sampler, command guard and diagnostics as a ROS 2 node.
 
