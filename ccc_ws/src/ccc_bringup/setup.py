@@ -24,6 +24,7 @@ setup(
     entry_points={
         "console_scripts": [
             "ccc_bringup = ccc_bringup.launcher:main",
+            "ccc_container = ccc_bringup.container:main",
             "ccc_demo = ccc_bringup.demo:main",
         ],
     },

@@ -2,12 +2,17 @@
 """
 The main job: the paper's experiment on the simulated stage, through the real nodes.
 
-For each preset (``line_circle``, ``tangent_circle``) and controller (``pi``, ``pi+ccc``) it starts
-the trajectory publisher, the controller and the stage driver as separate processes in lockstep
-(the driver owns ``/clock``, so the run does not depend on CPU load) plus the bag recorder, waits
-for the path to finish while showing progress, stops everything, then runs ``ccc_report`` over the
-four bags and prints the summary table. Output: ``OUT/<preset>_<controller>/`` (a rosbag2 bag per
-run) and ``OUT/report.md``.
+For each preset (``line_circle``, ``tangent_circle``) and controller (``pi``, ``pi+ccc``) it runs
+the trajectory publisher, the controller and the stage driver in lockstep (the driver owns
+``/clock``, so the run does not depend on CPU load) plus the bag recorder, waits for the path to
+finish while showing progress, stops everything, then runs ``ccc_report`` over the four bags and
+prints the summary table. Output: ``OUT/<preset>_<controller>/`` (a rosbag2 bag per run) and
+``OUT/report.md``.
+
+By default the four nodes of a run are composed in this process (:mod:`ccc_bringup.container`:
+the same node classes, parameter files and topics, intra-process delivery), which is about 4x
+faster than one process per node (docs/performance.md); ``--processes`` starts them as separate
+processes as ``ccc_bringup`` does, with the same results.
 """
 
 from __future__ import annotations
@@ -20,9 +25,10 @@ import shutil
 import sys
 import threading
 import time
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 from ccc_bringup.launcher import start_suite, stop_all
+from ccc_bringup.suite import SUITE
 from ccc_paths.presets import build_preset, PresetParams, PRESETS
 from ccc_tools.offline_experiment import CONTROLLERS
 
@@ -69,6 +75,114 @@ class Progress:
         self._thread.join(timeout=2.0)
 
 
+def run_overrides(
+    preset: str, controller: str, rate: float, seed: int, duration: float, subscribers: int
+) -> dict[str, dict[str, Any]]:
+    return {
+        "trajectory_publisher": {"preset": preset, "sample_rate": rate},
+        "ccc_controller": {"cross_coupling": controller == "pi+ccc", "control_rate": rate},
+        # everyone who must see sample 0 is matched first (controller, recorder, progress), and
+        # the start delay lets the recorder match the controller's topics as well
+        "stage_driver": {
+            "control_rate": rate,
+            "seed": seed,
+            "duration": duration,
+            "wait_for_subscribers": subscribers,
+            "start_delay": 1.5 if subscribers > 2 else 0.3,
+        },
+    }
+
+
+def runs(presets: Sequence[str], controllers: Sequence[str]):
+    for preset in presets:
+        duration = build_preset(preset, PresetParams()).duration
+        for controller in controllers:
+            yield preset, controller, duration, run_name(preset, controller)
+
+
+def fresh_bag(out: Path, name: str) -> Path:
+    bag = out / name
+    if bag.exists():
+        shutil.rmtree(bag)
+    return bag
+
+
+def show_progress(name: str, stage_time_s: float, duration: float, reported: list[int]) -> None:
+    fraction = min(max(stage_time_s, 0.0) / duration, 1.0)
+    if sys.stdout.isatty():
+        bar = "#" * int(fraction * 30)
+        print(
+            f"\r{name:<28} [{bar:<30}] {100 * fraction:5.1f} %  "
+            f"t={max(stage_time_s, 0):5.2f}/{duration:.1f} s",
+            end="",
+            flush=True,
+        )
+    elif int(fraction * 4) > reported[0]:  # a log, not a terminal: a line per quarter
+        reported[0] = int(fraction * 4)
+        print(f"{name:<28} {25 * reported[0]:3d} %", flush=True)
+
+
+def show_done(name: str, samples: int, started: float) -> None:
+    print(
+        f"{chr(13) if sys.stdout.isatty() else ''}{name:<28} done: {samples} "
+        f"samples in {time.monotonic() - started:5.1f} s{'':<20}",
+        flush=True,
+    )
+
+
+def run_all_composed(
+    out: Path,
+    rate: float,
+    seed: int,
+    presets: Sequence[str],
+    controllers: Sequence[str],
+    verbose: bool,
+) -> list[Path]:
+    """Each run's recorder, publisher, controller and driver composed in this process."""
+    import rclpy
+    from rclpy.logging import LoggingSeverity, set_logger_level
+
+    from ccc_bringup.container import compose
+    from ccc_common.node_main import spin_nodes
+
+    bags = []
+    rclpy.init()
+    if not verbose:  # as with --processes, the nodes' output only on request; warnings always
+        for logger in ("bag_recorder", *(spec.executable for spec in SUITE)):
+            set_logger_level(logger, LoggingSeverity.WARN)
+    try:
+        for preset, controller, duration, name in runs(presets, controllers):
+            bag = fresh_bag(out, name)
+            started = time.monotonic()
+            overrides = run_overrides(preset, controller, rate, seed, duration, subscribers=2)
+            nodes, bus = compose(lockstep=True, overrides=overrides, record=str(bag))
+            driver = nodes[-1]
+            reported = [0]
+            last_shown = [0.0]
+
+            def finished() -> bool:
+                if time.monotonic() - last_shown[0] > 0.25:
+                    last_shown[0] = time.monotonic()
+                    show_progress(name, driver.k / rate, duration, reported)
+                if time.monotonic() - started > 30.0 + duration * RUN_TIMEOUT_FACTOR:
+                    raise RuntimeError(f"{name}: no progress past sample {driver.k}")
+                return driver.finished
+
+            try:
+                spin_nodes(nodes, bus, until=finished)
+                # the last /diagnostics and /clock come through DDS: take them too
+                settle = time.monotonic() + 0.2
+                spin_nodes(nodes, bus, until=lambda: time.monotonic() > settle)
+            finally:
+                for node in reversed(nodes):
+                    node.destroy_node()
+            show_done(name, driver.counts["samples"], started)
+            bags.append(bag)
+    finally:
+        rclpy.try_shutdown()
+    return bags
+
+
 def run_all(
     out: Path,
     rate: float,
@@ -77,48 +191,24 @@ def run_all(
     controllers: Sequence[str],
     verbose: bool,
 ) -> list[Path]:
+    """Each node of each run in its own process, as ``ccc_bringup`` starts them."""
     bags = []
     progress = Progress()
     try:
-        for preset in presets:
-            duration = build_preset(preset, PresetParams()).duration
-            for controller in controllers:
-                name = run_name(preset, controller)
-                bag = out / name
-                if bag.exists():
-                    shutil.rmtree(bag)
-                overrides = {
-                    "trajectory_publisher": {"preset": preset, "sample_rate": rate},
-                    "ccc_controller": {
-                        "cross_coupling": controller == "pi+ccc",
-                        "control_rate": rate,
-                    },
-                    # the controller, the recorder and our progress display must all see sample 0,
-                    # and the recorder must have matched the controller's topics as well
-                    "stage_driver": {
-                        "control_rate": rate,
-                        "seed": seed,
-                        "duration": duration,
-                        "wait_for_subscribers": 3,
-                        "start_delay": 1.5,
-                    },
-                }
-                progress.reset()
-                started = time.monotonic()
-                processes = start_suite(
-                    lockstep=True, overrides=overrides, record=str(bag), echo=verbose
-                )
-                try:
-                    _wait_for_end(progress, duration, processes, name, started)
-                finally:
-                    stop_all(processes)
-                print(
-                    f"{chr(13) if sys.stdout.isatty() else ''}{name:<28} done: {progress.samples} "
-                    f"samples in {time.monotonic() - started:5.1f} s"
-                    f"{'':<20}",
-                    flush=True,
-                )
-                bags.append(bag)
+        for preset, controller, duration, name in runs(presets, controllers):
+            bag = fresh_bag(out, name)
+            overrides = run_overrides(preset, controller, rate, seed, duration, subscribers=3)
+            progress.reset()
+            started = time.monotonic()
+            processes = start_suite(
+                lockstep=True, overrides=overrides, record=str(bag), echo=verbose
+            )
+            try:
+                _wait_for_end(progress, duration, processes, name, started)
+            finally:
+                stop_all(processes)
+            show_done(name, progress.samples, started)
+            bags.append(bag)
     finally:
         progress.close()
     return bags
@@ -128,7 +218,7 @@ def _wait_for_end(
     progress: Progress, duration: float, processes, name: str, started: float
 ) -> None:
     deadline = started + 30.0 + duration * RUN_TIMEOUT_FACTOR
-    reported = 0
+    reported = [0]
     while progress.stamp_s < duration - 1e-9:
         dead = [p for p in processes if p.popen.poll() is not None]
         if dead:
@@ -141,18 +231,7 @@ def _wait_for_end(
                 f"{name}: no progress past t={progress.stamp_s:.3f} s of {duration:.1f} s; "
                 "is another ROS graph on this ROS_DOMAIN_ID? (rerun with --verbose)"
             )
-        fraction = max(progress.stamp_s, 0.0) / duration
-        if sys.stdout.isatty():
-            bar = "#" * int(fraction * 30)
-            print(
-                f"\r{name:<28} [{bar:<30}] {100 * fraction:5.1f} %  "
-                f"t={max(progress.stamp_s, 0):5.2f}/{duration:.1f} s",
-                end="",
-                flush=True,
-            )
-        elif int(fraction * 4) > reported:  # a log, not a terminal: a line per quarter
-            reported = int(fraction * 4)
-            print(f"{name:<28} {25 * reported:3d} %", flush=True)
+        show_progress(name, progress.stamp_s, duration, reported)
         time.sleep(0.25)
     time.sleep(0.5)  # let the recorder take the last samples before the driver is stopped
 
@@ -175,23 +254,30 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "--controller", choices=CONTROLLERS, action="append", help="only this controller"
     )
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
+    parser.add_argument(
+        "--processes",
+        action="store_true",
+        help="one process per node (as ccc_bringup starts them) instead of composed in this one",
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(100, 199)))
     args.out.mkdir(parents=True, exist_ok=True)
+    how = "one process per node" if args.processes else "composed in one process"
     print(
-        f"ccc experiment through the nodes (lockstep, {args.rate:g} Hz, "
+        f"ccc experiment through the nodes (lockstep, {args.rate:g} Hz, {how}, "
         f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']})"
     )
+    presets, controllers = args.preset or PRESETS, args.controller or CONTROLLERS
     try:
-        bags = run_all(
-            args.out,
-            args.rate,
-            args.seed,
-            args.preset or PRESETS,
-            args.controller or CONTROLLERS,
-            args.verbose,
-        )
+        if args.processes:
+            bags = run_all(
+                args.out, args.rate, args.seed, presets, controllers, args.verbose
+            )
+        else:
+            bags = run_all_composed(
+                args.out, args.rate, args.seed, presets, controllers, args.verbose
+            )
     except RuntimeError as exc:
         print(f"\nccc_run_experiment: {exc}", file=sys.stderr)
         return 1

@@ -10,6 +10,7 @@ SIGINT (then SIGTERM, SIGKILL) on Ctrl-C or when one of them exits.
     ccc_bringup --lockstep            # the driver owns /clock
     ccc_bringup --set ccc_controller:cross_coupling:=false --record out/bag
     ccc_bringup --lockstep --namespace stage2   # a second suite beside the first, one ROS domain
+    ccc_bringup --compose             # all nodes in one process (ccc_container)
 """
 
 from __future__ import annotations
@@ -94,7 +95,12 @@ def recorder_command(output: str, topics: Sequence[str] = (), namespace: str = "
     """
     executable = find_executable("ccc_tools", "bag_recorder")
     argv = [executable] if executable else [sys.executable, "-m", "ccc_tools.bag_recorder"]
-    argv += ["--ros-args", "-p", f"output:={output}"]
+    return argv + recorder_arguments(output, topics, namespace)
+
+
+def recorder_arguments(output: str, topics: Sequence[str] = (), namespace: str = "") -> list[str]:
+    """The recorder's ``--ros-args``."""
+    argv = ["--ros-args", "-p", f"output:={output}"]
     if topics:
         argv += ["-p", "topics:=[" + ",".join(topics) + "]"]
     return argv + namespace_arguments(namespace)
@@ -175,8 +181,9 @@ def parse_set(values: Sequence[str]) -> dict[str, dict[str, Any]]:
     return result
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="ccc_bringup", description=__doc__.split("\n\n")[0])
+def suite_argument_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """The options ``ccc_bringup`` and ``ccc_container`` share."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument(
         "--lockstep", action="store_true", help="the driver owns /clock; the others use sim time"
     )
@@ -198,23 +205,66 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "/stage2/stage/position, /stage2/ccc_controller), beside another "
         "suite in the same ROS domain",
     )
-    args = parser.parse_args(argv)
+    parser.add_argument(
+        "--nodes",
+        default=",".join(spec.executable for spec in SUITE),
+        metavar="LIST",
+        help="comma-separated nodes of the suite to start (default: all of them)",
+    )
+    return parser
+
+
+def suite_options(
+    parser: argparse.ArgumentParser, args: argparse.Namespace
+) -> tuple[dict[str, dict[str, Any]], list[NodeSpec]]:
+    """Check ``--set`` and ``--nodes``: the overrides per node and the chosen node specs."""
     try:
         overrides = parse_set(args.set)
     except ValueError as exc:
         parser.error(str(exc))
     known = {spec.executable for spec in SUITE}
-    unknown = set(overrides) - known
-    if unknown:
-        parser.error(
-            f"--set names unknown node(s) {', '.join(sorted(unknown))}; nodes: "
-            f"{', '.join(sorted(known))}"
-        )
+    chosen = [name.strip() for name in args.nodes.split(",") if name.strip()]
+    for what, given in (("--set", set(overrides)), ("--nodes", set(chosen))):
+        unknown = given - known
+        if unknown:
+            parser.error(
+                f"{what} names unknown node(s) {', '.join(sorted(unknown))}; nodes: "
+                f"{', '.join(sorted(known))}"
+            )
     for node, params in overrides.items():
         print(f"override {node}: " + ", ".join(f"{k}:={ros_value(v)}" for k, v in params.items()))
-    processes = start_suite(
-        args.lockstep, overrides, args.record, os.environ, namespace=args.namespace
+    return overrides, [spec for spec in SUITE if spec.executable in chosen]
+
+
+def container_command(argv: Sequence[str]) -> list[str]:
+    """``ccc_container`` (installed, or ``python -m`` in a source checkout) with ``argv``."""
+    executable = find_executable("ccc_bringup", "ccc_container")
+    command = [executable] if executable else [sys.executable, "-m", "ccc_bringup.container"]
+    return command + list(argv)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = suite_argument_parser("ccc_bringup", __doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--compose",
+        action="store_true",
+        help="run the nodes in one process (ccc_container: one executor, intra-process "
+        "delivery) instead of one process each",
     )
+    args = parser.parse_args(argv)
+    overrides, specs = suite_options(parser, args)
+    if args.compose:
+        forwarded = [a for a in (argv if argv is not None else sys.argv[1:]) if a != "--compose"]
+        processes = [start_process("ccc_container", container_command(forwarded), os.environ)]
+    else:
+        processes = start_suite(
+            args.lockstep,
+            overrides,
+            args.record,
+            os.environ,
+            specs=specs,
+            namespace=args.namespace,
+        )
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

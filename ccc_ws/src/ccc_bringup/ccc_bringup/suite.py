@@ -35,6 +35,7 @@ class NodeSpec:
     executable: str
     module: str  # python -m fallback in a source checkout
     params_file: str  # config/<file> of the package
+    node_class: str  # the Node subclass in ``module``, for composition (ccc_container)
     overrides: Mapping[str, Any] = field(default_factory=dict)
 
     def params_path(self) -> Path:
@@ -47,12 +48,21 @@ SUITE = (
         "trajectory_publisher",
         "ccc_paths.trajectory_publisher",
         "trajectory_publisher.yaml",
+        "TrajectoryPublisher",
     ),
     NodeSpec(
-        "ccc_controller", "ccc_controller", "ccc_controller.controller_node", "controller.yaml"
+        "ccc_controller",
+        "ccc_controller",
+        "ccc_controller.controller_node",
+        "controller.yaml",
+        "ControllerNode",
     ),
     NodeSpec(
-        "ccc_stage_driver", "stage_driver", "ccc_stage_driver.driver_node", "stage_driver.yaml"
+        "ccc_stage_driver",
+        "stage_driver",
+        "ccc_stage_driver.driver_node",
+        "stage_driver.yaml",
+        "StageDriver",
     ),
 )
 
@@ -122,7 +132,14 @@ def command_line(
     """
     executable = find_executable(spec.package, spec.executable)
     argv = [executable] if executable else [sys.executable, "-m", spec.module]
-    argv += ["--ros-args", "--params-file", str(namespaced_params_file(spec, namespace))]
+    return argv + ros_arguments(spec, overrides, namespace)
+
+
+def ros_arguments(
+    spec: NodeSpec, overrides: Optional[Mapping[str, Any]] = None, namespace: str = ""
+) -> list[str]:
+    """``--ros-args --params-file ... -p name:=value`` and the namespace's remaps for one node."""
+    argv = ["--ros-args", "--params-file", str(namespaced_params_file(spec, namespace))]
     for name, value in {**spec.overrides, **(overrides or {})}.items():
         argv += ["-p", f"{name}:={ros_value(value)}"]
     return argv + namespace_arguments(namespace)

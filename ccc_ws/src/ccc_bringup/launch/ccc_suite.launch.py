@@ -2,9 +2,10 @@
 """
 Launch the ccc suite: ``ros2 launch ccc_bringup ccc_suite.launch.py``.
 
-Arguments: ``lockstep:=true``, ``record:=out/bag``, ``namespace:=stage2``. Starts the nodes of
-ccc_bringup.suite.SUITE (the same list and parameter files ccc_bringup uses on pip-only machines),
-each as its own process. With record:=DIR it also runs `ros2 bag record`
+Arguments: ``lockstep:=true``, ``record:=out/bag``, ``namespace:=stage2``,
+``composition:=true``. Starts the nodes of ccc_bringup.suite.SUITE (the same list and parameter
+files ccc_bringup uses on pip-only machines), each as its own process, or with composition:=true
+all in one ``ccc_container`` process (one executor, intra-process delivery: docs/performance.md). With record:=DIR it also runs `ros2 bag record`
 (rosbag2, MCAP) on the ccc topics. With namespace:=NS every node (and the recorder) runs under /NS
 with /clock remapped to /NS/clock, so a second suite runs beside the first in one ROS domain.
 """
@@ -35,6 +36,20 @@ def _nodes(context):
         ]
         cmd = ["ros2", "bag", "record", "-s", "mcap", "-o", record, *names]
         actions.append(ExecuteProcess(cmd=cmd, output="screen"))
+    if LaunchConfiguration("composition").perform(context).lower() in ("1", "true", "yes"):
+        arguments = (["--lockstep"] if lockstep else []) + (
+            ["--namespace", namespace] if namespace else []
+        )
+        actions.append(
+            Node(
+                package="ccc_bringup",
+                executable="ccc_container",
+                name="ccc_container",
+                arguments=arguments,
+                output="screen",
+            )
+        )
+        return actions
     for spec in SUITE:
         overrides = dict(spec.overrides)
         if lockstep:
@@ -71,6 +86,11 @@ def generate_launch_description():
                 "namespace",
                 default_value="",
                 description="run the suite under this namespace (e.g. stage2), beside another",
+            ),
+            DeclareLaunchArgument(
+                "composition",
+                default_value="false",
+                description="true: all nodes in one ccc_container process",
             ),
             OpaqueFunction(function=_nodes),
         ]

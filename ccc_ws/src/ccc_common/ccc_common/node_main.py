@@ -3,36 +3,48 @@
 
 from __future__ import annotations
 
+import ctypes
 import sys
-from typing import Callable, Optional
+import time
+from typing import Callable, Optional, Protocol, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from ccc_common.intra_process import IntraProcessBus
+
 
 def run(
     node_factory: Callable[[], Node],
     args: Optional[list[str]] = None,
-    spin: Optional[Callable[[Node], None]] = None,
     name: str = "node",
 ) -> int:
     """
-    Init, spin until Ctrl-C or external shutdown, always clean up.
+    Init, spin one node until Ctrl-C or external shutdown, always clean up.
 
     Returns the process exit code: 1 when the node cannot start because of its parameters (the
     reason in one line on stderr, no traceback), else 0.
     """
-    rclpy.init(args=args)
-    node: Optional[Node] = None
+    return run_nodes(lambda: ([node_factory()], None), args, name=name)
+
+
+def run_nodes(
+    create: Callable[[], tuple[Sequence[Node], Optional[IntraProcessBus]]],
+    args: Optional[Sequence[str]] = None,
+    name: str = "node",
+) -> int:
+    """:func:`run` for the nodes of one process (``ccc_container``), destroyed in reverse order."""
+    rclpy.init(args=None if args is None else list(args))
+    nodes: Sequence[Node] = ()
     try:
         try:
-            node = node_factory()
+            nodes, bus = create()
         except (ValueError, ParameterException) as error:
             print(f"{name}: {error}", file=sys.stderr)
             return 1
-        (spin or spin_events)(node)
+        spin_nodes(nodes, bus)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
@@ -40,26 +52,92 @@ def run(
             raise
         # Ctrl-C/SIGTERM invalidated the context while a callback ran: a clean stop, not an error.
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
 
 
 def spin_events(node: Node) -> None:
-    """
-    Spin with rclpy's EventsExecutor (measured ~2x the default executor's message rate here).
+    """Spin one node (the ``ros2 run`` case): :func:`spin_nodes` with no bus."""
+    spin_nodes([node])
 
-    ``EventsExecutor.spin()`` without a timeout hangs in the PyPI wheels (100 % CPU, no callbacks),
-    so spin in bounded slices instead.
+
+class DeadlineNode(Protocol):
+    """A node with work due at absolute times (the stage driver's sample clock)."""
+
+    def next_deadline_ns(self) -> Optional[int]:
+        """``time.monotonic_ns()`` at which :meth:`on_deadline` is due; None: nothing due."""
+
+    def on_deadline(self, now_ns: int) -> None:
+        """Do the work due at the deadline (called at or just after it, ``now_ns`` monotonic)."""
+
+
+#: Wake this much before a deadline: the executor's wait and ``time.sleep`` overshoot by about
+#: 50 us here even with a 1 ns timer slack (docs/performance.md).
+EARLY_WAKE_NS = 60_000
+#: At most this many extra DDS events per pass for the bus's own copies (bounded: a lost copy
+#: must not make every pass spin idly).
+MAX_EVENTS_PER_PASS = 64
+
+
+def reduce_timer_slack() -> None:
+    """
+    Ask Linux for 1 ns timer slack (default 50 us): halves the wake-up overshoot, measured.
+
+    ``prctl(PR_SET_TIMERSLACK)``; a no-op where there is no prctl.
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK = 29
+    except (OSError, AttributeError):
+        pass
+
+
+def spin_nodes(
+    nodes: Sequence[Node],
+    bus: Optional[IntraProcessBus] = None,
+    until: Optional[Callable[[], bool]] = None,
+) -> None:
+    """
+    Spin nodes of one process with one EventsExecutor, the intra-process bus and deadlines.
+
+    Until the context shuts down or ``until()`` (checked every pass) is true.
+
+    Each pass: run due deadline work (:class:`DeadlineNode`), run queued intra-process deliveries
+    for a bounded slice, then let the executor take one DDS event, waiting at most until the next
+    deadline. ``EventsExecutor.spin()`` without a timeout hangs in the PyPI wheels (100 % CPU, no
+    callbacks), so it spins in bounded slices.
     """
     from rclpy.experimental import EventsExecutor
 
-    executor = EventsExecutor()
-    executor.add_node(node)
+    executor = EventsExecutor(context=nodes[0].context if nodes else None)
+    for node in nodes:
+        executor.add_node(node)
+    timed = [node for node in nodes if hasattr(node, "next_deadline_ns")]
+    if timed:
+        reduce_timer_slack()
     try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        context = nodes[0].context if nodes else None
+        while (context.ok() if context else rclpy.ok()) and not (until and until()):
+            timeout_s = 0.1
+            for node in timed:
+                deadline = node.next_deadline_ns()  # type: ignore[attr-defined]
+                if deadline is None:
+                    continue
+                now = time.monotonic_ns()
+                if now >= deadline - EARLY_WAKE_NS // 4:
+                    node.on_deadline(now)  # type: ignore[attr-defined]
+                    timeout_s = 0.0
+                else:
+                    timeout_s = min(timeout_s, (deadline - now - EARLY_WAKE_NS) / 1e9)
+            if bus is not None and bus.pending():
+                bus.drain()
+                timeout_s = 0.0
+            for _ in range(min(bus.take_copies_sent(), MAX_EVENTS_PER_PASS) if bus else 0):
+                executor.spin_once(timeout_sec=0.0)
+            executor.spin_once(timeout_sec=max(timeout_s, 0.0))
     finally:
-        executor.remove_node(node)
+        for node in nodes:
+            executor.remove_node(node)
         executor.shutdown()

@@ -5,7 +5,9 @@
 Per measurement on ``/stage/position`` it looks up the reference at the measurement's stamp (the
 path at time t for a sample taken at time t), runs one step of the ROS-free law
 (:class:`ccc_controller.law.CrossCouplingController`, eq. 15) and publishes ``/stage/command``
-stamped with the measurement's stamp, plus ``/ccc/tracking_error`` and ``/ccc/contour_error``.
+stamped with the measurement's stamp, plus ``/ccc/tracking_error``, ``/ccc/contour_error`` and
+``/ccc/setpoint`` (the reference position it used, at the sample's stamp). Those three are built
+only while someone subscribes to them: per sample, each message costs more CPU than the law.
 
 Every gain is a parameter; a change is validated as a whole (x and y set atomically are checked
 together), rejected with a reason when invalid, and applied bumplessly at the next sample. Under
@@ -29,6 +31,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ccc_common import qos, topics
+from ccc_common.intra_process import create_publisher, create_subscription, IntraProcessBus
 from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_controller.law import CrossCouplingController
@@ -57,8 +60,11 @@ def vector_message(
 class ControllerNode(Node):
     """The ``ccc_controller`` node: one law step per measurement (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+    def __init__(
+        self, intra_process: Optional[IntraProcessBus] = None, **node_options: Any
+    ) -> None:
+        """``intra_process``: the container's bus when composed; ``node_options`` go to Node."""
+        super().__init__(NODE_NAME, **node_options)
         declared = declare_table(self, TABLE)
         self.control_rate = declared["control_rate"]
         self.frame_id = declared["frame_id"]
@@ -84,13 +90,24 @@ class ControllerNode(Node):
         self._pending: Optional[PointStamped] = None
         self._last_answer: Optional[tuple[int, Vector3Stamped]] = None
         self._hold_command = np.asarray(config.u_initial, dtype=float).reshape(2)
-        self.counts = {"samples": 0, "rejected_samples": 0, "held_no_reference": 0}
+        self.counts = {
+            "samples": 0,
+            "rejected_samples": 0,
+            "held_no_reference": 0,
+            "out_of_order_samples": 0,
+        }
 
-        self._command_pub = self.create_publisher(Vector3Stamped, topics.COMMAND, qos.STREAM)
-        self._tracking_pub = self.create_publisher(
-            Vector3Stamped, topics.TRACKING_ERROR, qos.STREAM
+        bus = intra_process
+        self._command_pub = create_publisher(
+            self, bus, Vector3Stamped, topics.COMMAND, qos.STREAM
         )
-        self._contour_pub = self.create_publisher(Vector3Stamped, topics.CONTOUR_ERROR, qos.STREAM)
+        self._tracking_pub = create_publisher(
+            self, bus, Vector3Stamped, topics.TRACKING_ERROR, qos.STREAM
+        )
+        self._contour_pub = create_publisher(
+            self, bus, Vector3Stamped, topics.CONTOUR_ERROR, qos.STREAM
+        )
+        self._setpoint_pub = create_publisher(self, bus, PointStamped, topics.SETPOINT, qos.STREAM)
         self._config_pub = self.create_publisher(String, topics.CONTROLLER_CONFIG, qos.LATCHED)
         self.create_subscription(
             MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference, qos.REFERENCE
@@ -98,7 +115,9 @@ class ControllerNode(Node):
         self.create_subscription(
             String, topics.PATH_DESCRIPTION, self._on_description, qos.LATCHED
         )
-        self.create_subscription(
+        create_subscription(
+            self,
+            bus,
             PointStamped,
             topics.POSITION,
             self._on_position,
@@ -164,6 +183,17 @@ class ControllerNode(Node):
                 self._last_answer[1]
             )  # a retransmitted sample: answer again, step once
             return
+        if self._last_answer is not None and t_ns < self._last_answer[0]:
+            # an old sample arriving late (a second sender, a replayed bag): stepping the law on
+            # it would integrate the past again
+            self.counts["out_of_order_samples"] += 1
+            self.get_logger().warning(
+                f"ignored a sample stamped {t_ns / NS_PER_S:.6f} s, older than the last one "
+                f"answered ({self._last_answer[0] / NS_PER_S:.6f} s): is a second driver "
+                "publishing on stage/position?",
+                throttle_duration_sec=1.0,
+            )
+            return
         ref = self.reference.lookup(t_ns)
         if ref is None:
             if self.lockstep:
@@ -188,19 +218,22 @@ class ControllerNode(Node):
         self.counts["samples"] += 1
         self._hold_command = np.asarray(out.command, dtype=float).reshape(2)
         self._publish_command(msg, t_ns, self._hold_command)
-        error, contour = np.reshape(out.error, 2), np.reshape(out.contour.vector, 2)
-        self._tracking_pub.publish(
-            vector_message(msg.header.stamp, self.frame_id, error[0], error[1])
-        )
-        self._contour_pub.publish(
-            vector_message(
-                msg.header.stamp,
-                self.frame_id,
-                contour[0],
-                contour[1],
-                float(np.reshape(out.contour.signed, -1)[0]),
+        stamp = msg.header.stamp
+        if self._tracking_pub.get_subscription_count():
+            error = np.reshape(out.error, 2)
+            self._tracking_pub.publish(vector_message(stamp, self.frame_id, error[0], error[1]))
+        if self._contour_pub.get_subscription_count():
+            contour = np.reshape(out.contour.vector, 2)
+            signed = float(np.reshape(out.contour.signed, -1)[0])
+            self._contour_pub.publish(
+                vector_message(stamp, self.frame_id, contour[0], contour[1], signed)
             )
-        )
+        if self._setpoint_pub.get_subscription_count():
+            setpoint = PointStamped()
+            setpoint.header.stamp = stamp
+            setpoint.header.frame_id = self.frame_id
+            setpoint.point.x, setpoint.point.y = map(float, ref.position[0])
+            self._setpoint_pub.publish(setpoint)
 
     def _publish_diagnostics(self) -> None:
         """1 Hz: samples answered, refused (non-finite) and held for want of a reference."""

@@ -5,7 +5,8 @@
 - ``/ccc/path`` (nav_msgs/Path, latched): the whole path at the control rate, for RViz and reports;
 - ``/ccc/path_description`` (std_msgs/String JSON, latched): exact geometry, preset and parameters;
 - ``/ccc/reference`` (trajectory_msgs/MultiDOFJointTrajectory, latched chunks): what the controller
-tracks; - ``/ccc/setpoint`` (geometry_msgs/PointStamped) at the control rate while the path runs.
+tracks, sent at start ahead of time (the controller publishes ``/ccc/setpoint``, the sample it
+used, so this node has no per-sample work and no timer).
 
 The path starts at ``start`` (automatic: on start-up; ``service``: on ``~/start``). In real time
 its start time is ``now + start_delay`` so the reference reaches the controller before it is
@@ -18,11 +19,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-from typing import Optional
+from typing import Any, Optional
 
-from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path as PathMsg
-import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -48,7 +47,7 @@ from ccc_paths.reference import (
     sample_count,
     sample_times_ns,
 )
-from ccc_paths.reference_codec import path_message, reference_chunk_message, time_message
+from ccc_paths.reference_codec import path_message, reference_chunk_message
 
 
 def path_description(
@@ -73,8 +72,9 @@ def path_description(
 class TrajectoryPublisher(Node):
     """The trajectory_publisher node: publishes the preset path and its reference samples."""
 
-    def __init__(self) -> None:
-        super().__init__("trajectory_publisher")
+    def __init__(self, intra_process: Any = None, **node_options: Any) -> None:
+        """``node_options`` go to Node; the path topics are latched, so no intra-process bus."""
+        super().__init__(NODE_NAME, **node_options)
         values = declare_table(self, TABLE)
         self.sample_rate = values["sample_rate"]
         self.chunk_size = values["chunk_size"]
@@ -90,10 +90,8 @@ class TrajectoryPublisher(Node):
         self._reference_pub = self.create_publisher(
             MultiDOFJointTrajectory, topics.REFERENCE, qos.REFERENCE
         )
-        self._setpoint_pub = self.create_publisher(PointStamped, topics.SETPOINT, qos.STREAM)
         self._start_srv = self.create_service(Trigger, "~/start", self._on_start)
         self._reference: Optional[Reference] = None
-        self._setpoint_timer = self.create_timer(1.0 / self.sample_rate, self._publish_setpoint)
         if self.get_parameter("start_mode").value == "auto":
             self.start()
 
@@ -136,24 +134,6 @@ class TrajectoryPublisher(Node):
         except ValueError as exc:
             response.success, response.message = False, f"cannot start: {exc}"
         return response
-
-    def _publish_setpoint(self) -> None:
-        """P at the current time, from the samples already computed (O(1) on the 1 kHz timer)."""
-        if self._reference is None:
-            return
-        now = self.get_clock().now()
-        t_ns = self._reference.t_ns
-        k = int(np.searchsorted(t_ns, now.nanoseconds, side="right")) - 1
-        if k < 0 or now.nanoseconds > t_ns[-1]:
-            return
-        msg = PointStamped()
-        msg.header.stamp = time_message(int(t_ns[k]))
-        msg.header.frame_id = self.frame_id
-        msg.point.x, msg.point.y = (
-            float(self._reference.position[k, 0]),
-            float(self._reference.position[k, 1]),
-        )
-        self._setpoint_pub.publish(msg)
 
 
 def main(args: Optional[list[str]] = None) -> int:

@@ -6,14 +6,20 @@ It samples the stage at a fixed rate, publishes ``/stage/position``, applies ``/
 through the safety guard and reports on ``/diagnostics`` (docs/interfaces.md).
 
 Modes (``mode``, read-only):
-- ``realtime``: a wall-clock timer samples every ``1/control_rate``; the command answering sample
-  k-1 is expected before tick k and is held during the period after it. A command that has not
-  arrived by then is counted late (reported on /diagnostics, never dropped from the statistics)
-  and applied when it arrives.
+- ``realtime``: the driver samples on absolute deadlines ``t_0 + k / control_rate`` of the
+  monotonic clock, not on an executor timer (whose period drifts and whose late ticks are lost):
+  the spin loop (:func:`ccc_common.node_main.spin_nodes`) waits for commands until the next
+  deadline and then calls :meth:`StageDriver.on_deadline`. A wake-up that is late still takes its
+  tick, and a stall is caught up tick by tick (up to ``max_catch_up``; beyond it the schedule
+  restarts and the ticks are counted skipped). The command answering sample k-1 is expected before
+  tick k; one that has not arrived by then is counted late (reported on /diagnostics) and applied
+  when it arrives. Tick lateness (p50/p99/max) and skipped ticks are on /diagnostics.
 - ``lockstep``: the driver owns ``/clock`` (simulated time). It publishes sample k, waits for the
   command stamped t_k, then advances the stage one period: runs are deterministic and independent
   of CPU load. While it waits it re-sends the sample every ``retransmit_period`` (wall clock), so
-  a sample sent before the controller was matched is not lost.
+  a sample sent before the controller was matched is not lost. ``/clock`` goes out every
+  ``clock_period`` of simulated time, not per sample: the samples carry their own stamps, and the
+  other nodes read the clock only for ``now()``.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from ccc_common import qos, topics
+from ccc_common.intra_process import create_publisher, create_subscription, IntraProcessBus
 from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_common.stamps import NS_PER_S
@@ -58,8 +65,11 @@ def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
 class StageDriver(Node):
     """The ``stage_driver`` node: samples, guards and reports (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+    def __init__(
+        self, intra_process: Optional[IntraProcessBus] = None, **node_options: Any
+    ) -> None:
+        """``intra_process``: the container's bus when composed; ``node_options`` go to Node."""
+        super().__init__(NODE_NAME, **node_options)
         declared = declare_table(self, TABLE)
         self.backend_name = declared["backend"]
         self.mode = declared["mode"]
@@ -69,6 +79,8 @@ class StageDriver(Node):
         self.retransmit_period = declared["retransmit_period"]
         self.wait_for_subscribers = declared["wait_for_subscribers"]
         self.start_delay = declared["start_delay"]
+        self.clock_period_ns = round(declared["clock_period"] * NS_PER_S)
+        self.max_catch_up_ns = round(declared["max_catch_up"] * NS_PER_S)
         guard_values = parameter_values(self, GUARD_PARAMETERS)
         reason = validate_guard_parameters(guard_values)
         if reason:
@@ -98,25 +110,38 @@ class StageDriver(Node):
         self.counts = {
             "samples": 0,
             "late_commands": 0,
-            "missed_ticks": 0,
+            "skipped_ticks": 0,
             "unmatched_commands": 0,
         }
-        self._first_tick_ns: Optional[int] = None
+        self.tick_lateness_ns: deque[int] = deque(maxlen=5000)
+        self._next_clock_ns = 0
         self.finished = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_publish_wall = 0.0
 
-        self._position_pub = self.create_publisher(PointStamped, topics.POSITION, qos.STREAM)
-        self._true_pub = self.create_publisher(PointStamped, topics.TRUE_POSITION, qos.STREAM)
+        bus = intra_process
+        self._position_pub = create_publisher(
+            self, bus, PointStamped, topics.POSITION, qos.STREAM
+        )
+        self._true_pub = create_publisher(
+            self, bus, PointStamped, topics.TRUE_POSITION, qos.STREAM
+        )
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM)
+        create_subscription(
+            self, bus, Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM
+        )
+        # realtime schedule: sample k is due at monotonic time anchor + (k - anchor_k) * period
+        self._next_k = 0
+        self._anchor_k = 0
+        self._anchor_mono_ns = time.monotonic_ns() + round(self.period_ns)
+        self._first_stamp_ns = self.get_clock().now().nanoseconds + round(self.period_ns)
         if self.mode == "lockstep":
             self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.STREAM)
             self._matched_at: Optional[float] = None
             self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
-        else:
-            self.create_timer(1.0 / self.control_rate, self._tick)
-        self.create_timer(1.0, self._publish_diagnostics, clock=self._wall)
+        self._diagnostics_period_s = 1.0
+        self._samples_at_last_diagnostics = (time.monotonic(), 0)
+        self.create_timer(self._diagnostics_period_s, self._publish_diagnostics, clock=self._wall)
 
     # helpers ------------------------------------------------------------------------------------
     def _apply_guard(self, values: Mapping[str, Any]) -> None:
@@ -147,11 +172,13 @@ class StageDriver(Node):
         self._position_pub.publish(self._pending_msg)
         self._last_publish_wall = time.monotonic()
         self._published_at.setdefault(self.k, self._last_publish_wall)
-        if self.mode == "lockstep":
+        if self.mode == "lockstep" and stamp_ns >= self._next_clock_ns:
             self._clock_pub.publish(ClockMsg(clock=stamp))
-        true_position = self.backend.true_position()
-        if true_position is not None:
-            self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
+            self._next_clock_ns = stamp_ns + self.clock_period_ns
+        if self._true_pub.get_subscription_count():
+            true_position = self.backend.true_position()
+            if true_position is not None:
+                self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
 
     def _matching_sample(self, stamp_ns: int) -> Optional[int]:
         for k in range(self.k, max(self.k - 64, -1), -1):
@@ -201,31 +228,38 @@ class StageDriver(Node):
             self._last_publish_wall = time.monotonic()
 
     # real time ----------------------------------------------------------------------------------
-    def _tick(self) -> None:
-        """
-        Sample k on the wall-clock timer, stamped t_first + k / control_rate.
+    def next_deadline_ns(self) -> Optional[int]:
+        """Monotonic time the next realtime sample is due (None in lockstep or when finished)."""
+        if self.mode != "realtime" or self.finished:
+            return None
+        return self._anchor_mono_ns + round((self._next_k - self._anchor_k) * self.period_ns)
 
-        The simulated stage advances one period per tick, so its time is the stamp's time: when the
-        VM stalls and the timer skips ticks (counted in ``missed_ticks``), stage, stamps and
-        reference stay consistent and the run only takes longer (a hardware backend would stamp
-        wall time).
+    def on_deadline(self, now_ns: int) -> None:
         """
-        if self.finished:
+        Take sample k at its deadline, stamped ``t_first + k / control_rate`` (ROS time).
+
+        The simulated stage advances one period per sample, so its time is the stamp's time.
+        After a stall longer than ``max_catch_up`` the schedule restarts at ``now`` and the ticks
+        in between are counted skipped: stamps, stage and reference stay consistent and the run
+        only takes longer (a hardware backend takes its stamps from the sample clock).
+        """
+        deadline = self.next_deadline_ns()
+        if deadline is None:
             return
-        now_ns = self.get_clock().now().nanoseconds
-        if self._first_tick_ns is None:
-            self._first_tick_ns = now_ns
-        else:
-            if self.answered_k < self.k:
-                self.counts["late_commands"] += (
-                    1  # the answer to the previous sample missed its period
-                )
-            self.k += 1
-            behind = (now_ns - self._first_tick_ns) / self.period_ns - self.k
-            self.counts["missed_ticks"] = max(self.counts["missed_ticks"], int(behind))
-        self._sample_and_publish(self._first_tick_ns + self._stage_time_ns(self.k))
+        lateness = now_ns - deadline
+        if lateness > self.max_catch_up_ns:
+            self.counts["skipped_ticks"] += int(lateness // self.period_ns)
+            self._anchor_mono_ns, self._anchor_k, lateness = now_ns, self._next_k, 0
+        self.tick_lateness_ns.append(lateness)
+        if self._next_k > 0 and self.answered_k < self._next_k - 1:
+            # the answer to the previous sample missed its period
+            self.counts["late_commands"] += 1
+        self.k = self._next_k
+        self._next_k += 1
+        self._sample_and_publish(self._first_stamp_ns + self._stage_time_ns(self.k))
         # safety runs on the wall clock: a stale controller is stale in real time
-        self.backend.write(self.guard.update(now_ns / NS_PER_S, 1.0 / self.control_rate))
+        now_s = self.get_clock().now().nanoseconds / NS_PER_S
+        self.backend.write(self.guard.update(now_s, self.period_ns / NS_PER_S))
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -264,8 +298,12 @@ class StageDriver(Node):
                 "finished" if self.finished else "sampling",
             )
         samples = self.counts["samples"]
+        wall_then, samples_then = self._samples_at_last_diagnostics
+        wall_now = time.monotonic()
+        self._samples_at_last_diagnostics = (wall_now, samples)
         values = dict(
             self.counts,
+            samples_per_s=round((samples - samples_then) / max(wall_now - wall_then, 1e-9), 1),
             refused_commands=self.guard.refused,
             mode=self.mode,
             state=self.guard.state.value,
@@ -281,6 +319,14 @@ class StageDriver(Node):
                 latency_p50_ms=round(p50, 4),
                 latency_p99_ms=round(p99, 4),
                 latency_max_ms=round(max(self.latencies) * 1e3, 4),
+            )
+        if self.tick_lateness_ns:
+            lateness_ms = np.fromiter(self.tick_lateness_ns, float) / 1e6
+            p50, p99 = np.percentile(lateness_ms, [50, 99])
+            values.update(
+                tick_lateness_p50_ms=round(p50, 4),
+                tick_lateness_p99_ms=round(p99, 4),
+                tick_lateness_max_ms=round(lateness_ms.max(), 4),
             )
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])

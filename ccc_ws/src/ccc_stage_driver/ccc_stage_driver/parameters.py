@@ -124,6 +124,27 @@ TABLE: ParameterTable = (
         high=60.0,
         read_only=True,
     ),
+    ParameterSpec(
+        "clock_period",
+        0.01,
+        "lockstep: simulated time between /clock messages (0: every sample); the nodes "
+        "need /clock only for their clocks' now(), not for the samples, which carry their stamps",
+        unit="s",
+        low=0.0,
+        high=1.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "max_catch_up",
+        0.1,
+        "realtime: after a stall the driver takes the missed ticks back to back up to this "
+        "much wall time behind; beyond it the schedule restarts and the ticks are counted "
+        "skipped",
+        unit="s",
+        low=0.0,
+        high=10.0,
+        read_only=True,
+    ),
     *GUARD_TABLE,
 )
 

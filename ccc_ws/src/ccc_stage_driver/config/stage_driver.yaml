@@ -13,6 +13,8 @@ stage_driver:
     retransmit_period: 0.2      # s of wall time, lockstep: re-send a pending sample
     wait_for_subscribers: 1     # lockstep: first sample once this many stage/position subscribers
     start_delay: 0.5            # s of wall time, lockstep: after the subscribers match
+    clock_period: 0.01          # s of stage time between /clock messages, lockstep
+    max_catch_up: 0.1           # s of wall time a realtime driver catches up after a stall
     # command guard (writable)
     u_min_x: 0.0                # V, amplifier input
     u_min_y: 0.0                # V

@@ -38,6 +38,7 @@ from rosbags.interfaces import (
 )
 
 from ccc_common import topics
+from ccc_common.intra_process import create_subscription, IntraProcessBus
 from ccc_common.node_main import run
 from ccc_common.parameter_table import ParameterSpec, ParameterTable
 from ccc_common.ros_parameters import declare_table
@@ -159,8 +160,12 @@ def default_output() -> str:
 class BagRecorder(Node):
     """Records the ``topics`` parameter's topics to the bag folder ``output``."""
 
-    def __init__(self) -> None:
-        super().__init__(NODE_NAME)
+    def __init__(
+        self, intra_process: Optional[IntraProcessBus] = None, **node_options: Any
+    ) -> None:
+        """``intra_process``: the container's bus when composed; ``node_options`` go to Node."""
+        super().__init__(NODE_NAME, **node_options)
+        self._bus = intra_process
         declared = declare_table(self, TABLE)
         output = declared["output"] or default_output()
         # relative names resolve in the recorder's namespace, as the suite's own topics do
@@ -221,8 +226,8 @@ class BagRecorder(Node):
                 self._skipped.add(topic)
                 continue
             qos = subscription_qos(publishers)
-            self._recorded[topic] = self.create_subscription(
-                cls, topic, self._receiver(topic), qos, raw=True
+            self._recorded[topic] = create_subscription(
+                self, self._bus, cls, topic, self._receiver(topic), qos, raw=True
             )
             self.get_logger().info(
                 f"subscribed {topic} [{msgtype}] "
