@@ -5,9 +5,10 @@ Launch the ccc suite: ``ros2 launch ccc_bringup ccc_suite.launch.py``.
 Arguments: ``lockstep:=true``, ``record:=out/bag``, ``namespace:=stage2``,
 ``composition:=true``. Starts the nodes of ccc_bringup.suite.SUITE (the same list and parameter
 files ccc_bringup uses on pip-only machines), each as its own process, or with composition:=true
-all in one ``ccc_container`` process (one executor, intra-process delivery: docs/performance.md). With record:=DIR it also runs `ros2 bag record`
-(rosbag2, MCAP) on the ccc topics. With namespace:=NS every node (and the recorder) runs under /NS
-with /clock remapped to /NS/clock, so a second suite runs beside the first in one ROS domain.
+all in one ``ccc_container`` process (one executor, intra-process delivery: docs/performance.md).
+With record:=DIR it also runs `ros2 bag record` (rosbag2, MCAP) on the ccc topics. With
+namespace:=NS every node (and the recorder) runs under /NS with /clock remapped to /NS/clock, so a
+second suite runs beside the first in one ROS domain.
 """
 
 from launch import LaunchDescription

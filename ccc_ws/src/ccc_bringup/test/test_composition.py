@@ -12,7 +12,7 @@ import pytest
 
 from ccc_bringup.launcher import container_command
 from ccc_bringup.testing import GraphClient, private_ros_env, start_process, stop_all, wait_until
-from ccc_common.qos import STREAM
+from ccc_common.qos import RECORD, STREAM
 from ccc_paths.presets import build_preset, PresetParams
 from ccc_tools import offline_experiment as experiment
 
@@ -63,8 +63,8 @@ def test_a_composed_lockstep_run_reproduces_the_offline_experiment_and_serves_ot
     env, client, processes = ros
     preset = "line_circle"
     path = build_preset(preset, PresetParams())
-    positions = client.collect(PointStamped, "/stage/position", STREAM)
-    commands = client.collect(Vector3Stamped, "/stage/command", STREAM)
+    positions = client.collect(PointStamped, "/stage/position", RECORD)
+    commands = client.collect(Vector3Stamped, "/stage/command", RECORD)
     n = experiment.sample_count(path, RATE)
     start_container(
         env,
@@ -120,7 +120,9 @@ def test_composed_nodes_keep_their_names_parameters_and_topics(ros):
         sender.publish(bad)
     arrays.clear()
     wait_until(
-        lambda: any(int(s["unmatched_commands"]) >= 20 for s in statuses(arrays, "/stage_driver: stage")),
+        lambda: any(
+            int(s["unmatched_commands"]) >= 20 for s in statuses(arrays, "/stage_driver: stage")
+        ),
         10.0,
         "the foreign commands counted by the driver",
     )

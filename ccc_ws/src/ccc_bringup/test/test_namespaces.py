@@ -24,7 +24,7 @@ from ccc_bringup.testing import (
     wait_until,
 )
 from ccc_common import topics
-from ccc_common.qos import STREAM
+from ccc_common.qos import RECORD
 from ccc_tools import offline_experiment as experiment
 
 pytestmark = pytest.mark.ros
@@ -61,10 +61,10 @@ def test_two_namespaced_lockstep_suites_in_one_domain_do_not_cross_talk(ros):
     env, client, processes = ros
     started = time.monotonic()
     positions = {
-        ns: client.collect(PointStamped, topics.resolve(topics.POSITION, ns), STREAM)
+        ns: client.collect(PointStamped, topics.resolve(topics.POSITION, ns), RECORD)
         for ns in ("", *SUITES)
     }  # "": the root namespace, where nobody publishes
-    root_clock = client.collect(Clock, topics.CLOCK, STREAM)  # the suites' clocks are /<ns>/clock
+    root_clock = client.collect(Clock, topics.CLOCK, RECORD)  # the suites' clocks are /<ns>/clock
     arrays = client.collect(DiagnosticArray, topics.DIAGNOSTICS, 100)
     for ns, controller in SUITES.items():
         processes += start_suite(

@@ -12,7 +12,7 @@ import pytest
 from std_msgs.msg import String
 
 from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all, wait_until
-from ccc_common.qos import LATCHED, STREAM
+from ccc_common.qos import LATCHED, RECORD
 from ccc_paths.path import SCORED_LABELS
 from ccc_paths.presets import build_preset, PresetParams
 from ccc_tools import offline_experiment as experiment
@@ -62,7 +62,7 @@ def test_lockstep_run_reproduces_the_offline_experiment(ros):
     env, client, processes = ros
     preset = "line_circle"
     path = build_preset(preset, PresetParams())
-    positions = client.collect(PointStamped, "/stage/position", STREAM)
+    positions = client.collect(PointStamped, "/stage/position", RECORD)
     lockstep_suite(env, processes, preset, True, path.duration)
     n = experiment.sample_count(path, RATE)
     wait_until(lambda: len(positions) >= n, 120.0, f"{n} samples on /stage/position")
@@ -82,7 +82,7 @@ def test_switching_cross_coupling_on_mid_run_lowers_the_contour_error(ros):
     env, client, processes = ros
     preset = "tangent_circle"
     path = build_preset(preset, PresetParams())
-    positions = client.collect(PointStamped, "/stage/position", STREAM)
+    positions = client.collect(PointStamped, "/stage/position", RECORD)
     configs = client.collect(String, "/ccc/controller_config", LATCHED)
     lockstep_suite(env, processes, preset, False, path.duration)
     circle_start = path.segment_times[path.labels.index("circle")]

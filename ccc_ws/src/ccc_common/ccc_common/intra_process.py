@@ -56,7 +56,6 @@ class IntraProcessBus:
         # copy may still bring
         self._sent: dict[str, list[deque[Any]]] = defaultdict(list)
         self._queue: deque[list[Any]] = deque()
-        self._copies_sent = 0
         self.delivered = 0
         self.dropped_copies = 0
 
@@ -117,18 +116,6 @@ class IntraProcessBus:
     def remember_sent(self, topic: str, msg: Any) -> None:
         for sent in self._sent[topic]:
             sent.append(msg)
-        self._copies_sent += len(self._sent[topic])
-
-    def take_copies_sent(self) -> int:
-        """
-        DDS copies sent to this process's own subscriptions since the last call.
-
-        The spin loop takes as many DDS events after a drain: the EventsExecutor runs one event
-        per ``spin_once``, and a lockstep loop that made copies faster than it took them would
-        let them pile up.
-        """
-        count, self._copies_sent = self._copies_sent, 0
-        return count
 
     def _is_local_copy(self, sent: deque[Any], msg: Any) -> bool:
         # copies arrive in publication order, so the match is almost always the oldest entry
@@ -191,6 +178,10 @@ class IntraProcessPublisher:
                 self._dds.publish(msg)
         else:
             self._dds.publish(msg)
+
+    def wait_for_all_acked(self, timeout: Any) -> bool:
+        """The DDS publisher's acknowledgement wait (the local subscribers have everything)."""
+        return bool(self._dds.wait_for_all_acked(timeout))
 
     def destroy(self) -> None:
         self._dds.destroy()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import ctypes
 import sys
 import time
-from typing import Callable, Optional, Protocol, Sequence
+from typing import Any, Callable, Optional, Protocol, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -76,9 +76,6 @@ class DeadlineNode(Protocol):
 #: Wake this much before a deadline: the executor's wait and ``time.sleep`` overshoot by about
 #: 50 us here even with a 1 ns timer slack (docs/performance.md).
 EARLY_WAKE_NS = 60_000
-#: At most this many extra DDS events per pass for the bus's own copies (bounded: a lost copy
-#: must not make every pass spin idly).
-MAX_EVENTS_PER_PASS = 64
 
 
 def reduce_timer_slack() -> None:
@@ -92,6 +89,23 @@ def reduce_timer_slack() -> None:
         libc.prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK = 29
     except (OSError, AttributeError):
         pass
+
+
+def _nothing() -> None:
+    pass
+
+
+def spin_ready(executor: Any) -> None:
+    """
+    Run every event already queued, not just one (rclcpp's ``spin_some``).
+
+    The EventsExecutor runs one event per ``spin_once``, so a loop that keeps the intra-process
+    bus busy (lockstep) and took one DDS event per pass would let them pile up (/clock to the
+    nodes' time sources, timers, parameter requests). A task posted now runs after every event
+    queued before it, so spinning until it is done takes exactly those: ~13 us when there are
+    none, against ~90 us for an idle ``spin_once(timeout_sec=0)`` (measured here).
+    """
+    executor.spin_until_future_complete(executor.create_task(_nothing), timeout_sec=1.0)
 
 
 def spin_nodes(
@@ -125,18 +139,22 @@ def spin_nodes(
                 deadline = node.next_deadline_ns()  # type: ignore[attr-defined]
                 if deadline is None:
                     continue
-                now = time.monotonic_ns()
-                if now >= deadline - EARLY_WAKE_NS // 4:
-                    node.on_deadline(now)  # type: ignore[attr-defined]
-                    timeout_s = 0.0
-                else:
-                    timeout_s = min(timeout_s, (deadline - now - EARLY_WAKE_NS) / 1e9)
+                remaining_ns = deadline - time.monotonic_ns()
+                if remaining_ns > EARLY_WAKE_NS:
+                    timeout_s = min(timeout_s, (remaining_ns - EARLY_WAKE_NS) / 1e9)
+                    continue
+                # the last few tens of us: poll the clock (the executor's wait overshoots)
+                while time.monotonic_ns() < deadline:
+                    pass
+                node.on_deadline(time.monotonic_ns())  # type: ignore[attr-defined]
+                timeout_s = 0.0
             if bus is not None and bus.pending():
                 bus.drain()
                 timeout_s = 0.0
-            for _ in range(min(bus.take_copies_sent(), MAX_EVENTS_PER_PASS) if bus else 0):
-                executor.spin_once(timeout_sec=0.0)
-            executor.spin_once(timeout_sec=max(timeout_s, 0.0))
+            if timeout_s > 0.0:
+                executor.spin_once(timeout_sec=timeout_s)
+            else:
+                spin_ready(executor)
     finally:
         for node in nodes:
             executor.remove_node(node)

@@ -32,6 +32,17 @@ STREAM = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
 )
+#: Observers that must see every sample (recorders, tests): keep-all, so a reader that takes late
+#: loses nothing from its own history; a lockstep driver waits for every reader's acknowledgement
+#: every :data:`LOCKSTEP_ACK_INTERVAL` samples, so the writer's history (STREAM's depth) never
+#: overwrites a sample a reader has not received. In real time nothing waits for observers.
+RECORD = QoSProfile(
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_ALL,
+)
+LOCKSTEP_ACK_INTERVAL = 200
 #: Real-time consumers that only want the newest sample.
 LATEST = QoSProfile(
     depth=1,

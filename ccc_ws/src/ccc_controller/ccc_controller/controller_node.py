@@ -177,7 +177,7 @@ class ControllerNode(Node):
 
     # the control step -------------------------------------------------------------------------
     def _on_position(self, msg: PointStamped) -> None:
-        t_ns = Time.from_msg(msg.header.stamp).nanoseconds
+        t_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         if self._last_answer is not None and self._last_answer[0] == t_ns:
             self._command_pub.publish(
                 self._last_answer[1]

@@ -27,6 +27,10 @@ only (bumpless by construction); the other gains are made bumpless by ``set_gain
 ``set_config`` (see there). Gains are per axis ``(2,)`` or batched ``(B, 2)`` (B gain sets
 evaluated in one step, no Python loop over the batch). Units: ``kp``, ``kd``, ``kpos`` in V/m,
 ``ki``, ``kci`` in V/(m s), ``kvel`` in V/(m/s).
+
+One unbatched gain set runs a scalar fast path (Python floats, ``_scalar_terms`` and
+``CrossCouplingController._step_scalar``) with the numpy path's operations in the numpy path's
+order, so its results are bit-for-bit those of a controller built with ``batch=1``.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from numbers import Real
+import struct
 from typing import Final, get_args, Literal
 
 import numpy as np
@@ -41,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ccc_common.amplifier import DEFAULT_COMMAND_MAX_V, DEFAULT_COMMAND_MIN_V
 from ccc_controller.contour import (
+    _UNIT_TANGENT_TOLERANCE,
     along_normal,
     check_unit_tangent,
     ContourError,
@@ -332,6 +338,262 @@ def _law_terms(
     return terms, contour, feedforward
 
 
+_Pair = tuple[float, float]
+_FLOAT64 = np.dtype(np.float64)
+_ROW_SHAPE = (1, 2)
+# the numpy path's acceptance bound for ||t|^2 - 1| (contour.check_unit_tangent)
+_TANGENT_BOUND: Final[float] = 2.0 * _UNIT_TANGENT_TOLERANCE
+
+
+@dataclass(frozen=True, eq=False)
+class _ScalarCoefficients:
+    """``_Coefficients`` of an unbatched controller as (x, y) Python floats; None where absent."""
+
+    kp: _Pair
+    kd: _Pair | None
+    ki_dt: _Pair
+    kci_dt: _Pair | None
+    u_min: _Pair
+    u_max: _Pair
+    ff_position_gain: _Pair | None
+    ff_velocity_gain: _Pair | None
+    back_calculation: float | None  # dt / Tt, None unless anti_windup is back_calculation
+    conditional: bool  # anti_windup == "conditional_integration"
+
+
+def _scalar_coefficients(
+    config: ControllerConfig, coefficients: _Coefficients
+) -> _ScalarCoefficients:
+    """Row 0 of the ``(1, 2)`` coefficients: the very numbers the numpy path multiplies with."""
+
+    def pair(value: FloatArray | None) -> _Pair | None:
+        if value is None:
+            return None
+        x, y = value[0].tolist()
+        return x, y
+
+    return _ScalarCoefficients(
+        kp=pair(coefficients.kp),  # type: ignore[arg-type]
+        kd=pair(coefficients.kd),
+        ki_dt=pair(coefficients.ki_dt),  # type: ignore[arg-type]
+        kci_dt=pair(coefficients.kci_dt),
+        u_min=pair(coefficients.u_min),  # type: ignore[arg-type]
+        u_max=pair(coefficients.u_max),  # type: ignore[arg-type]
+        ff_position_gain=pair(coefficients.ff_position_gain),
+        ff_velocity_gain=pair(coefficients.ff_velocity_gain),
+        # the numpy path divides the same two floats at every step
+        back_calculation=config.dt / config.tracking_time_constant  # type: ignore[operator]
+        if config.anti_windup == "back_calculation"
+        else None,
+        conditional=config.anti_windup == "conditional_integration",
+    )
+
+
+def _scalar_signed(
+    estimator: str, ex: float, ey: float, tx: float, ty: float, kappa: float
+) -> float:
+    """
+    ``contour.signed_contour_error`` on floats, operation for operation (m).
+
+    With ``e_n = e_y t_x - e_x t_y``: linear ``eps_n = e_n`` (eqs. 13-14); circle ``eps_n = q / (1
+    + sqrt(max(1 + kappa q, 0)))``, ``q = 2 e_n + kappa |e|^2`` (eq. 1); curvature ``eps_n = e_n +
+    (kappa / 2) e_t^2``, ``e_t = e_x t_x + e_y t_y``.
+    """
+    normal = ey * tx - ex * ty
+    if estimator == "linear":
+        return normal
+    if estimator == "circle":
+        numerator = 2.0 * normal + kappa * (ex * ex + ey * ey)
+        centre_distance_squared = 1.0 + kappa * numerator
+        if centre_distance_squared < 0.0:  # as np.maximum(., 0.0), which keeps a NaN
+            centre_distance_squared = 0.0
+        return numerator / (1.0 + math.sqrt(centre_distance_squared))
+    along = ex * tx + ey * ty
+    return normal + (0.5 * kappa) * (along * along)
+
+
+def _scalar_terms(
+    estimator: str, coefficients: _ScalarCoefficients, sample: tuple[float, ...]
+) -> tuple[float, float, float, float, float, _Pair | None]:
+    """
+    ``_law_terms`` on floats: ``T = kp e + kd eps_vec + u_ff`` (V), in the numpy path's order.
+
+    Returns ``(T_x, T_y, eps_n, eps_x, eps_y, u_ff)`` with ``eps_vec = eps_n (-t_y, t_x)`` (m) and
+    ``u_ff = kpos P + kvel dP/dt`` (V; None without feed-forward). ``sample`` is ``(P_x, P_y,
+    dP_x/dt, dP_y/dt, t_x, t_y, kappa, e_x, e_y)``.
+    """
+    rx, ry, vx, vy, tx, ty, kappa, ex, ey = sample
+    signed = _scalar_signed(estimator, ex, ey, tx, ty, kappa)
+    vector_x = -(signed * ty)
+    vector_y = signed * tx
+    kp_x, kp_y = coefficients.kp
+    term_x = kp_x * ex
+    term_y = kp_y * ey
+    if coefficients.kd is not None:
+        kd_x, kd_y = coefficients.kd
+        term_x += kd_x * vector_x
+        term_y += kd_y * vector_y
+    feedforward = None
+    if coefficients.ff_position_gain is not None and coefficients.ff_velocity_gain is not None:
+        kpos_x, kpos_y = coefficients.ff_position_gain
+        kvel_x, kvel_y = coefficients.ff_velocity_gain
+        feedforward = (kpos_x * rx + kvel_x * vx, kpos_y * ry + kvel_y * vy)
+        term_x += feedforward[0]
+        term_y += feedforward[1]
+    return term_x, term_y, signed, vector_x, vector_y, feedforward
+
+
+def _limited(value: float, low: float, high: float) -> float:
+    """``np.minimum(np.maximum(value, low), high)``: the limit on a tie, NaN passes (V)."""
+    value = low if low >= value else value
+    return high if high <= value else value
+
+
+def _finite_floats(
+    reference: object, velocity: object, tangent: object, curvature: object, measured: object
+) -> tuple[float, ...] | None:
+    """
+    The nine input numbers as floats, or None unless all are the common, finite case.
+
+    That case is float64 arrays of shape (2,) (the measured position also (1, 2), a stage's
+    reading) and a Python or numpy float curvature: what the offline experiment and the node pass.
+    Anything else (lists, other dtypes or shapes, NaN) goes through the numpy validation, which
+    raises the documented errors.
+    """
+    ndarray = np.ndarray
+    if not (
+        type(reference) is ndarray
+        and type(velocity) is ndarray
+        and type(tangent) is ndarray
+        and type(measured) is ndarray
+        and (type(curvature) is float or type(curvature) is np.float64)
+        and reference.dtype is _FLOAT64  # type: ignore[attr-defined]
+        and velocity.dtype is _FLOAT64  # type: ignore[attr-defined]
+        and tangent.dtype is _FLOAT64  # type: ignore[attr-defined]
+        and measured.dtype is _FLOAT64  # type: ignore[attr-defined]
+    ):
+        return None
+    if measured.shape == _ROW_SHAPE:  # type: ignore[attr-defined]
+        measured = measured[0]  # type: ignore[index]
+    isfinite = math.isfinite
+    try:  # unpacking the lists checks the shape: anything but (2,) raises here
+        rx, ry = reference.tolist()  # type: ignore[attr-defined]
+        vx, vy = velocity.tolist()  # type: ignore[attr-defined]
+        tx, ty = tangent.tolist()  # type: ignore[attr-defined]
+        mx, my = measured.tolist()  # type: ignore[attr-defined]
+        kappa = float(curvature)  # type: ignore[arg-type]
+        finite = (
+            isfinite(rx)
+            and isfinite(ry)
+            and isfinite(vx)
+            and isfinite(vy)
+            and isfinite(tx)
+            and isfinite(ty)
+            and isfinite(kappa)
+            and isfinite(mx)
+            and isfinite(my)
+        )
+    except (TypeError, ValueError):
+        return None
+    return (rx, ry, vx, vy, tx, ty, kappa, mx, my) if finite else None
+
+
+_new_instance = object.__new__
+_set_attribute = object.__setattr__
+
+
+class _OutputSlots:
+    """
+    Fresh read-only output arrays for the scalar path, cut from preallocated blocks.
+
+    ``np.array`` + ``setflags`` cost ~0.5 us per array, 3 us for the six of a step, more than the
+    whole law; a row view of a read-only block costs ~0.06 us. Each row is written once (one
+    ``struct.pack_into``) and never again: a spent block is replaced and lives on only while
+    outputs view it, so an output a caller keeps never changes. The arrays are the numpy path's:
+    float64 ``(2,)`` (the contour's ``signed`` ``()``), bool ``(2,)``, C-contiguous, read-only.
+    """
+
+    ROWS: Final[int] = 256
+    # per row: command, unsaturated, error, contour vector (x, y each), signed contour error
+    _NUMBERS: Final = struct.Struct("<9d")
+    _FLAGS: Final = struct.Struct("<2?")
+
+    def __init__(self) -> None:
+        self._next = self.ROWS
+
+    def _refill(self) -> None:
+        numbers = np.zeros((self.ROWS, 9), dtype="<f8")
+        flags = np.zeros((self.ROWS, 2), dtype=np.bool_)
+        self._number_bytes = memoryview(numbers).cast("B")
+        self._flag_bytes = memoryview(flags).cast("B")
+        numbers = numbers.view()
+        flags = flags.view()
+        numbers.setflags(write=False)
+        flags.setflags(write=False)
+        self._command = numbers[:, 0:2]
+        self._unsaturated = numbers[:, 2:4]
+        self._error = numbers[:, 4:6]
+        self._vector = numbers[:, 6:8]
+        self._signed = numbers[:, 8]
+        self._saturated = flags
+        self._next = 0
+
+    def output(
+        self,
+        command_x: float,
+        command_y: float,
+        unsaturated_x: float,
+        unsaturated_y: float,
+        error_x: float,
+        error_y: float,
+        vector_x: float,
+        vector_y: float,
+        signed: float,
+        saturated_x: bool,
+        saturated_y: bool,
+    ) -> ControlOutput:
+        """``ControlOutput`` of these values (V, V, m, m, m; bool)."""
+        if self._next == self.ROWS:
+            self._refill()
+        row = self._next
+        self._next = row + 1
+        self._NUMBERS.pack_into(
+            self._number_bytes,
+            72 * row,
+            command_x,
+            command_y,
+            unsaturated_x,
+            unsaturated_y,
+            error_x,
+            error_y,
+            vector_x,
+            vector_y,
+            signed,
+        )
+        self._FLAGS.pack_into(self._flag_bytes, 2 * row, saturated_x, saturated_y)
+        # The generated __init__ of a frozen dataclass sets each field through
+        # object.__setattr__ (~0.1 us a field, 1.4 us for these two objects); neither class has a
+        # __post_init__, so filling the instance dictionary builds the same objects in a third of
+        # the time.
+        contour = _new_instance(ContourError)
+        _set_attribute(
+            contour, "__dict__", {"vector": self._vector[row], "signed": self._signed[row, ...]}
+        )
+        output = _new_instance(ControlOutput)
+        _set_attribute(
+            output,
+            "__dict__",
+            {
+                "command": self._command[row],
+                "unsaturated": self._unsaturated[row],
+                "error": self._error[row],
+                "contour": contour,
+                "saturated": self._saturated[row],
+            },
+        )
+        return output
+
+
 class CrossCouplingController:
     """
     Eq. (15) in discrete time, for one gain set or a batch of B of them.
@@ -340,6 +602,10 @@ class CrossCouplingController:
 
     ``batch`` defaults to the gains' batch size; unbatched gains with ``batch=B`` run B copies of
     one gain set (e.g. B different plants). See the module docstring for the discretisation.
+
+    The unbatched controller steps in Python floats (``_step_scalar``, ~4 us against ~37 us for
+    numpy on ``(1, 2)`` arrays) with the same results bit for bit as ``batch=1``, which runs the
+    numpy path; both return the same types, shapes and dtypes (read-only arrays).
     """
 
     def __init__(self, config: ControllerConfig, gains: Gains, batch: int | None = None) -> None:
@@ -355,8 +621,14 @@ class CrossCouplingController:
         self._config = config
         self._gains = gains
         self._coefficients = _coefficients(config, gains, self._shape)
+        self._scalar = (
+            _scalar_coefficients(config, self._coefficients) if self._unbatched else None
+        )
+        self._outputs = _OutputSlots()
+        # the integrator I_k (V): an array for a batch, two floats for the scalar path
         self._integrator: FloatArray = np.zeros(self._shape)
-        self._last: _Sample | None = None
+        self._integrator_x = self._integrator_y = 0.0
+        self._last: _Sample | tuple[float, ...] | None = None
         self._awaiting_first_sample = True
         self._samples = 0
         self.reset()
@@ -377,9 +649,11 @@ class CrossCouplingController:
     @property
     def state(self) -> ControllerState:
         """The integrator ``I_k`` (V, copy) and the number of samples since the last reset."""
-        return ControllerState(
-            integrator=self._unbatch(self._integrator.copy()), samples=self._samples
-        )
+        if self._unbatched:
+            integrator = np.array([self._integrator_x, self._integrator_y])
+        else:
+            integrator = self._integrator.copy()
+        return ControllerState(integrator=integrator, samples=self._samples)
 
     def _check_gains_batch(self, gains: Gains) -> None:
         if self._unbatched and gains.batch is not None:
@@ -416,6 +690,7 @@ class CrossCouplingController:
         u_min, u_max = self._config.u_min, self._config.u_max
         _check_initial_output(initial, self._shape, u_min, u_max)  # type: ignore[arg-type]
         self._integrator = _full(initial, self._shape).copy()  # type: ignore[arg-type]
+        self._integrator_x, self._integrator_y = self._integrator[0].tolist()
         self._last = None
         self._awaiting_first_sample = True
         self._samples = 0
@@ -423,6 +698,15 @@ class CrossCouplingController:
     def _absorb_change(self, estimator: str, coefficients: _Coefficients) -> None:
         """Bumpless transfer: ``I <- I + T_old - T_new``, both terms taken at the last sample."""
         if self._last is None:
+            return
+        if isinstance(self._last, tuple):
+            current: _ScalarCoefficients = self._scalar  # type: ignore[assignment]
+            old_x, old_y, *_ = _scalar_terms(self._config.estimator, current, self._last)
+            new_x, new_y, *_ = _scalar_terms(
+                estimator, _scalar_coefficients(self._config, coefficients), self._last
+            )
+            self._integrator_x = self._integrator_x + (old_x - new_x)
+            self._integrator_y = self._integrator_y + (old_y - new_y)
             return
         old_terms, _, _ = _law_terms(self._config.estimator, self._coefficients, self._last)
         new_terms, _, _ = _law_terms(estimator, coefficients, self._last)
@@ -443,7 +727,7 @@ class CrossCouplingController:
         coefficients = _coefficients(self._config, gains, self._shape)
         self._absorb_change(self._config.estimator, coefficients)
         self._gains = gains
-        self._coefficients = coefficients
+        self._set_coefficients(coefficients)
 
     def set_config(self, config: ControllerConfig) -> None:
         """
@@ -457,7 +741,12 @@ class CrossCouplingController:
         coefficients = _coefficients(config, self._gains, self._shape)
         self._absorb_change(config.estimator, coefficients)
         self._config = config
+        self._set_coefficients(coefficients)
+
+    def _set_coefficients(self, coefficients: _Coefficients) -> None:
         self._coefficients = coefficients
+        if self._unbatched:
+            self._scalar = _scalar_coefficients(self._config, coefficients)
 
     def _vectors(self, name: str, value: ArrayLike) -> FloatArray:
         array = np.asarray(value, dtype=np.float64)
@@ -506,6 +795,8 @@ class CrossCouplingController:
         not a unit vector) raises ``ValueError`` naming it and leaves the state untouched, so the
         caller can hold the last command.
         """
+        if self._unbatched:
+            return self._step_scalar(reference, reference_velocity, tangent, curvature, measured)
         shape = self._shape
         sample_reference = self._vectors("reference", reference)
         sample_velocity = self._vectors("reference_velocity", reference_velocity)
@@ -569,4 +860,129 @@ class CrossCouplingController:
                 vector=self._unbatch(contour.vector), signed=self._unbatch(contour.signed)
             ),
             saturated=self._unbatch(saturated),
+        )
+
+    def _checked_floats(
+        self,
+        reference: ArrayLike,
+        reference_velocity: ArrayLike,
+        tangent: ArrayLike,
+        curvature: ArrayLike,
+        measured: ArrayLike,
+    ) -> tuple[float, ...]:
+        """The numpy path's validation (same checks, order and messages), then the nine floats."""
+        rx, ry = self._vectors("reference", reference).reshape(2).tolist()
+        vx, vy = self._vectors("reference_velocity", reference_velocity).reshape(2).tolist()
+        tx, ty = self._vectors("tangent", tangent).reshape(2).tolist()
+        (kappa,) = self._scalars("curvature", curvature).reshape(1).tolist()
+        mx, my = self._vectors("measured", measured).reshape(2).tolist()
+        return rx, ry, vx, vy, tx, ty, kappa, mx, my
+
+    def _step_scalar(
+        self,
+        reference: ArrayLike,
+        reference_velocity: ArrayLike,
+        tangent: ArrayLike,
+        curvature: ArrayLike,
+        measured: ArrayLike,
+    ) -> ControlOutput:
+        """
+        ``step`` of the unbatched controller in Python floats.
+
+        Eq. (15) discretised as in the module docstring, per axis i (V, m, s):
+
+            e_k   = P_k - A_k                                                  (m)
+            T_k   = (kp e_k + kd eps_k) + (kpos P_k + kvel dP/dt_k)            (V)
+            I     = I_{k-1} [- u_ff,0 at the first sample] + (ki dt e_k + kci dt eps_k)
+            v_k   = T_k + I,    u_k = min(max(v_k, u_min), u_max)              (V)
+            I_k   = I - (dt / Tt) (v_k - u_k)                 back-calculation
+            I_k   = I_{k-1}  where (ki dt e_k + kci dt eps_k) (v_k - u_k) > 0,
+                    then v_k and u_k again                    conditional integration
+
+        Every sum in the numpy path's order (left to right as written): IEEE-754 rounds each
+        ``+ - * / sqrt`` identically in numpy and in Python, so the outputs equal the numpy
+        path's (``batch=1``) bit for bit.
+        """
+        values = _finite_floats(reference, reference_velocity, tangent, curvature, measured)
+        if values is None:
+            values = self._checked_floats(
+                reference, reference_velocity, tangent, curvature, measured
+            )
+        rx, ry, vx, vy, tx, ty, kappa, mx, my = values
+        norm_squared = tx * tx + ty * ty
+        if not max(norm_squared - 1.0, 1.0 - norm_squared) <= _TANGENT_BOUND:
+            try:
+                check_unit_tangent(np.array([tx, ty]))
+            except ValueError as not_unit:
+                raise ValueError(
+                    f"{not_unit}; sample rejected, controller state unchanged"
+                ) from None
+        ex = rx - mx
+        ey = ry - my
+        sample = (rx, ry, vx, vy, tx, ty, kappa, ex, ey)
+        config = self._config
+        coefficients: _ScalarCoefficients = self._scalar  # type: ignore[assignment]
+        term_x, term_y, signed, vector_x, vector_y, feedforward = _scalar_terms(
+            config.estimator, coefficients, sample
+        )
+
+        before_x = self._integrator_x
+        before_y = self._integrator_y
+        if self._awaiting_first_sample and feedforward is not None:
+            before_x = before_x - feedforward[0]
+            before_y = before_y - feedforward[1]
+        ki_dt_x, ki_dt_y = coefficients.ki_dt
+        increment_x = ki_dt_x * ex
+        increment_y = ki_dt_y * ey
+        if coefficients.kci_dt is not None:
+            kci_dt_x, kci_dt_y = coefficients.kci_dt
+            increment_x += kci_dt_x * vector_x
+            increment_y += kci_dt_y * vector_y
+        integrator_x = before_x + increment_x
+        integrator_y = before_y + increment_y
+        u_min_x, u_min_y = coefficients.u_min
+        u_max_x, u_max_y = coefficients.u_max
+        unsaturated_x = term_x + integrator_x
+        unsaturated_y = term_y + integrator_y
+        # _limited(), written out for the common path
+        command_x = u_min_x if u_min_x >= unsaturated_x else unsaturated_x
+        command_x = u_max_x if u_max_x <= command_x else command_x
+        command_y = u_min_y if u_min_y >= unsaturated_y else unsaturated_y
+        command_y = u_max_y if u_max_y <= command_y else command_y
+        # > 0 above u_max, < 0 below u_min, exactly 0 inside the limits.
+        excess_x = unsaturated_x - command_x
+        excess_y = unsaturated_y - command_y
+
+        if coefficients.conditional:
+            if increment_x * excess_x > 0.0:
+                integrator_x = before_x
+                unsaturated_x = term_x + integrator_x
+                command_x = _limited(unsaturated_x, u_min_x, u_max_x)
+                excess_x = unsaturated_x - command_x
+            if increment_y * excess_y > 0.0:
+                integrator_y = before_y
+                unsaturated_y = term_y + integrator_y
+                command_y = _limited(unsaturated_y, u_min_y, u_max_y)
+                excess_y = unsaturated_y - command_y
+        elif coefficients.back_calculation is not None:
+            integrator_x -= coefficients.back_calculation * excess_x
+            integrator_y -= coefficients.back_calculation * excess_y
+
+        self._integrator_x = integrator_x
+        self._integrator_y = integrator_y
+        self._last = sample
+        self._awaiting_first_sample = False
+        self._samples += 1
+        return self._outputs.output(
+            command_x,
+            command_y,
+            unsaturated_x,
+            unsaturated_y,
+            ex,
+            ey,
+            vector_x,
+            vector_y,
+            signed,
+            excess_x != 0.0,
+            excess_y != 0.0,
         )

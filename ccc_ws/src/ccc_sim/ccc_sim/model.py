@@ -523,7 +523,12 @@ def flexure_discretisation(params: StageParams, substep_s: float) -> FlexureDisc
 
 @dataclasses.dataclass(frozen=True, eq=False)  # holds arrays: identity, not element-wise, equality
 class _Discretisation:
-    """Per-(params, dt) constants of the update, all derived once."""
+    """
+    Per-(params, dt) constants of the update, all derived once.
+
+    The numpy kernel and the scalar kernel read the same numbers (the scalar one as Python floats
+    taken from these fields), so both evaluate every equation with identical operands.
+    """
 
     substeps: int
     dac_inv_lsb: float
@@ -535,13 +540,14 @@ class _Discretisation:
     amp_fraction: float  # 1 - exp(-h / tau)
     slew_step_v: float  # S * h
     play_floor: FloatArray  # (N, 1): -2 r_j
-    hysteresis_weights: FloatArray  # (N + 1,): [W, s, ..., s] over rows [v, p_1..p_N]
-    flexure_exp: tuple[
-        FloatArray, FloatArray
-    ]  # (2, 5) over rows [x, x', d_a, d_b, C], new d in d_a / d_b
-    flexure_ramp: tuple[FloatArray, FloatArray]
-    creep_matrix: FloatArray  # (K, K + 1): new c from [c; d_start + d_end]
-    creep_sum: FloatArray  # (K,) ones: C = sum_k c_k as one matmul, identical wherever computed
+    hysteresis_gain: float  # W = w0 + N s (m/V), the slope on v in the offset form (H2)
+    play_weight: float  # s (m/V)
+    flexure_phi: FloatArray  # (2, 2): Phi of (F2)
+    flexure_hold: FloatArray  # (2,): g_hold, response to the held input d0 + C
+    flexure_exp: FloatArray  # (2,): g_shape of the exponential approach, per metre of d1 - d0
+    flexure_ramp: FloatArray  # (2,): g_shape of the slew ramp, per metre of d1 - d0
+    creep_decay: FloatArray  # (K,): a_k = exp(-dt / tau_k)
+    creep_gain: FloatArray  # (K,): gamma (1 - a_k) / 2, on d_start + d_end
 
 
 def substeps_for(params: StageParams, dt: float) -> int:
@@ -557,21 +563,6 @@ def _check_dt(dt: float) -> float:
     return float(dt)
 
 
-def _flexure_rows(
-    weights_prev: FloatArray,
-    weights_new: FloatArray,
-    flexure: FlexureDiscretisation,
-) -> tuple[FloatArray, FloatArray]:
-    """
-    (2, 5) update matrices over rows [x, x', d_a, d_b, C].
-
-    Index 0 when the new d is in d_a, 1 in d_b.
-    """
-    into_a = np.column_stack([flexure.phi, weights_new, weights_prev, flexure.g_hold])
-    into_b = np.column_stack([flexure.phi, weights_prev, weights_new, flexure.g_hold])
-    return np.ascontiguousarray(into_a), np.ascontiguousarray(into_b)
-
-
 @functools.lru_cache(maxsize=64)
 def _discretise(params: StageParams, dt: float) -> _Discretisation:
     """
@@ -580,10 +571,10 @@ def _discretise(params: StageParams, dt: float) -> _Discretisation:
     (A0) ``T = clip(G u_min + G q code, T_min, T_max)``, ``code = rint(u / q - u_min / q)``, with
     ``T_min = max(G u_min, G u_in_min, v_out_min)``, ``T_max = min(G (u_min + (2^bits - 1) q), G
     u_in_max, v_out_max)``: DAC saturation, input clamp and output clamp are monotone, so one clip.
-    (A1) ``1 - exp(-h/tau)``; (A2) ``S h``. (F2) flexure rows for the exponential and the ramp
+    (A1) ``1 - exp(-h/tau)``; (A2) ``S h``. (F2) ``g_shape`` for the exponential and the ramp
     shape: exponential ``s = d0 + C + (d1 - d0) (1 - e^{-t/tau}) / (1 - e^{-h/tau})``, ramp ``s =
     d0 + C + (d1 - d0) t / h``. (C1) ``a_k = exp(-dt / tau_k)``, gain ``gamma (1 - a_k) / 2`` on
-    the row holding ``d_start + d_end``.
+    ``d_start + d_end``.
     """
     substeps = substeps_for(params, dt)
     h = dt / substeps
@@ -603,25 +594,10 @@ def _discretise(params: StageParams, dt: float) -> _Discretisation:
     )
 
     hysteresis = hysteresis_operators(params)
-    weights = np.concatenate(
-        (
-            [hysteresis.total_gain_m_per_v],
-            np.full(hysteresis.thresholds_v.size, hysteresis.play_weight_m_per_v),
-        )
-    )
-
     flexure = flexure_discretisation(params, h)
-    exp_new = flexure.g_exp / amp_fraction
-    flexure_exp = _flexure_rows(flexure.g_hold - exp_new, exp_new, flexure)
-    flexure_ramp = _flexure_rows(flexure.g_hold - flexure.g_ramp, flexure.g_ramp, flexure)
-
     taus = creep_time_constants_s(params)
     creep_decay = np.exp(-dt / taus)
     creep_gain = params.creep_per_decade * (1.0 - creep_decay) / 2.0
-    lags = taus.size
-    creep_matrix = np.zeros((lags, lags + 1))
-    creep_matrix[:, :lags] = np.diag(creep_decay)
-    creep_matrix[:, lags] = creep_gain
 
     return _Discretisation(
         substeps=substeps,
@@ -634,20 +610,43 @@ def _discretise(params: StageParams, dt: float) -> _Discretisation:
         amp_fraction=amp_fraction,
         slew_step_v=params.amplifier_slew_rate_v_per_s * h,
         play_floor=(-2.0 * hysteresis.thresholds_v)[:, None],
-        hysteresis_weights=weights,
-        flexure_exp=flexure_exp,
-        flexure_ramp=flexure_ramp,
-        creep_matrix=creep_matrix,
-        creep_sum=np.ones(lags),
+        hysteresis_gain=hysteresis.total_gain_m_per_v,
+        play_weight=hysteresis.play_weight_m_per_v,
+        flexure_phi=flexure.phi,
+        flexure_hold=flexure.g_hold,
+        flexure_exp=flexure.g_exp / amp_fraction,
+        flexure_ramp=flexure.g_ramp,
+        creep_decay=creep_decay,
+        creep_gain=creep_gain,
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _sensor_constants(params: StageParams) -> tuple[float, ...]:
+    """
+    The numbers of (S1)-(S3), once, for ``_sense`` and the scalar kernel alike.
+
+    ``(sensor_min_m, sensor_max_m, k_s / lsb, adc_min / lsb, 2^bits - 1, lsb, adc_min, 1 / k_s)``
+    with ``lsb`` the ADC step in V.
+    """
+    lsb_v = (params.adc_max_v - params.adc_min_v) / 2.0**params.adc_bits
+    return (
+        params.sensor_min_m,
+        params.sensor_max_m,
+        params.sensor_gain_v_per_m / lsb_v,
+        params.adc_min_v / lsb_v,
+        2.0**params.adc_bits - 1.0,
+        lsb_v,
+        params.adc_min_v,
+        1.0 / params.sensor_gain_v_per_m,
     )
 
 
 # --------------------------------------------------------------------------------------------
-# The update kernel (in place on preallocated buffers; shared by the pure API and PiezoStage)
+# The update kernels: numpy over a batch, and Python floats for one stage (bit-identical)
 # --------------------------------------------------------------------------------------------
 
 _X, _XDOT, _D_A, _D_B, _CREEP, _V = range(6)  # rows of the main buffer; play operators follow _V
-_PAD_STAGES = 32  # buffers hold a whole number of 64-element blocks (2 axes x 32 stages)
 # elements between buffer rows: power-of-two row strides thrash the cache (B=2048: 1.8x slower)
 _ROW_GAP = 8
 
@@ -657,20 +656,54 @@ def _padded_rows(count: int, size: int) -> FloatArray:
     return np.zeros((count, size + _ROW_GAP))[:, :size]
 
 
+def _checked_state(state: StageState, params: StageParams, batch: int, lags: int) -> None:
+    """Raise ``ValueError`` unless every array of ``state`` has this batch's shape, finite."""
+    expected = (batch, 2)
+    for name, array, shape in (
+        ("amplifier_voltage", state.amplifier_voltage, expected),
+        ("play", state.play, (params.hysteresis_operators, *expected)),
+        ("creep", state.creep, (lags, *expected)),
+        ("flexure_position", state.flexure_position, expected),
+        ("flexure_velocity", state.flexure_velocity, expected),
+    ):
+        if np.shape(array) != shape:
+            raise ValueError(
+                f"state.{name} has shape {np.shape(array)}, expected {shape} for these params"
+            )
+        if not np.isfinite(array).all():
+            raise ValueError(f"state.{name} contains non-finite values")
+
+
+def _checked_command(u: npt.ArrayLike, batch: int) -> FloatArray:
+    """Validate the amplifier input: (B, 2) or (2,) (same for every stage), finite, volts."""
+    command = np.asarray(u, dtype=np.float64)
+    if command.shape == (2,):
+        command = np.broadcast_to(command, (batch, 2))
+    if command.shape != (batch, 2):
+        raise ValueError(f"u must have shape ({batch}, 2) or (2,), got {command.shape}")
+    if not np.isfinite(command).all():
+        raise ValueError("u contains non-finite values (NaN/inf); the stage state was not changed")
+    return command
+
+
 class _StageKernel:
     """
-    Preallocated buffers for one batch and the in-place control-period update.
+    Preallocated buffers for one batch and the in-place control-period update (numpy).
 
     Main buffer rows (each a (B, 2) block): x, x', d_a, d_b, C, v, p_1..p_N. d_a / d_b hold the
     hysteresis output d (H1) at the start and the end of a sub-step, alternating, so d is computed
-    once per sub-step; every period starts with the current d in d_a. C = sum_k c_k. The creep lags
-    live in two ping-pong buffers [c_1..c_K, d_start + d_end] so their update needs no copy.
+    once per sub-step; every period starts with the current d in d_a. C = sum_k c_k; the creep lags
+    c_k are the rows of ``creep``.
 
-    Every row gets the same operations whatever the batch size and whatever the other rows do, so
-    a row of a batch is bit-identical to a single run with the same input. The linear combinations
-    are BLAS matrix products, whose kernels round differently in the partial block at the end of a
-    row; the buffers are therefore padded to whole blocks of ``_PAD_STAGES`` stages (the padding
-    stays at rest at 0 V and costs nothing measurable at large B). Rows are ``_ROW_GAP`` apart.
+    Every operation is elementwise (ufuncs; no BLAS product, no summing reduction), a fixed
+    sequence of IEEE operations per stage, and ``_ScalarKernel`` performs the same sequence on
+    Python floats. So a row of a batch is bit-identical to a single run with the same input
+    whatever the batch size, and the scalar fast path of ``PiezoStage`` (B = 1) is bit-identical
+    to this kernel: IEEE-754 rounds every ``+ - *`` the same way wherever it runs, whereas a matrix
+    product's summation order and its fused multiply-adds are the BLAS kernel's choice, which
+    Python cannot reproduce. The price: the sums of ``d`` and of the flexure update take ~20 more
+    passes over the batch per sub-step than the two BLAS products did (B = 4096: ~1.6x the time
+    per period). Rows are ``_ROW_GAP`` apart.
     """
 
     def __init__(self, params: StageParams, dt: float, batch: int) -> None:
@@ -678,113 +711,121 @@ class _StageKernel:
         self.params = params
         self.dt = _check_dt(dt)
         self.batch = int(batch)
-        self.disc = _discretise(params, self.dt)
-        operators = params.hysteresis_operators
+        self.disc = disc = _discretise(params, self.dt)
+        self.operators = params.hysteresis_operators
         self.lags = creep_time_constants_s(params).size
-        padded = -(-self.batch // _PAD_STAGES) * _PAD_STAGES
-        size = 2 * padded
-        self.rows = _padded_rows(6 + operators, size)
-        self.creep = (_padded_rows(self.lags + 1, size), _padded_rows(self.lags + 1, size))
-        self.creep_current = 0
-        self.target = np.zeros(size)
-        self.command_target = self.target[: 2 * self.batch]
-        self.error = np.empty(size)
-        self.step_v = np.empty(size)
-        self.magnitude = np.empty(size)
+        size = 2 * self.batch
+        self.rows = _padded_rows(6 + self.operators, size)
+        self.creep = _padded_rows(self.lags, size)
+        # every work array is a row of one block, so no two of them share their alignment
+        work = _padded_rows(14, size)
+        self.target, self.error, self.step_v, self.magnitude = work[0], work[1], work[2], work[3]
+        self.play_sum, self.base, self.delta, self.d_start = work[4], work[5], work[6], work[7]
+        self.partial, self.term, self.ramp = work[8:10], work[10:12], work[12:14]
+        self.creep_term = _padded_rows(self.lags, size)
         self.ramp_mask = np.empty(size, dtype=bool)
-        self.flexure_next = np.empty((2, size))
-        self.flexure_ramp = np.empty((2, size))
+        # (2, 1) and (K, 1) columns: one ufunc updates both flexure coordinates / all creep lags
+        # (a stride-0 operand over the long axis, not a broadcast over the short one)
+        self.phi_x = np.ascontiguousarray(disc.flexure_phi[:, :1])
+        self.phi_v = np.ascontiguousarray(disc.flexure_phi[:, 1:])
+        self.g_hold = disc.flexure_hold[:, None]
+        self.g_exp = disc.flexure_exp[:, None]
+        self.g_ramp = disc.flexure_ramp[:, None]
+        self.creep_decay = disc.creep_decay[:, None]
+        self.creep_gain = disc.creep_gain[:, None]
 
     def load(self, state: StageState) -> None:
         """Copy ``state`` into the buffers (validated) and derive C and d from it."""
-        expected = (self.batch, 2)
-        for name, array, shape in (
-            ("amplifier_voltage", state.amplifier_voltage, expected),
-            ("play", state.play, (self.params.hysteresis_operators, *expected)),
-            ("creep", state.creep, (self.lags, *expected)),
-            ("flexure_position", state.flexure_position, expected),
-            ("flexure_velocity", state.flexure_velocity, expected),
-        ):
-            if np.shape(array) != shape:
-                raise ValueError(
-                    f"state.{name} has shape {np.shape(array)}, expected {shape} for these params"
-                )
-            if not np.isfinite(array).all():
-                raise ValueError(f"state.{name} contains non-finite values")
+        _checked_state(state, self.params, self.batch, self.lags)
         self.rows[:] = 0.0
         self.stages(_X)[:] = state.flexure_position
         self.stages(_XDOT)[:] = state.flexure_velocity
         self.stages(_V)[:] = state.amplifier_voltage
         self.stages(slice(_V + 1, None))[:] = state.play
-        creep = self.creep[self.creep_current]
-        creep[:] = 0.0
-        creep[:-1, : 2 * self.batch] = state.creep.reshape(self.lags, -1)
-        np.matmul(self.disc.creep_sum, creep[:-1], out=self.rows[_CREEP])
-        np.matmul(self.disc.hysteresis_weights, self.rows[_V:], out=self.rows[_D_A])
+        self.creep[:] = state.creep.reshape(self.lags, -1)
+        self.creep_total()
+        self.hysteresis(self.rows[_D_A])
 
     def snapshot(self) -> StageState:
         """The current state as a new ``StageState`` (copies)."""
         return StageState(
             amplifier_voltage=self.stages(_V).copy(),
             play=self.stages(slice(_V + 1, None)).copy(),
-            creep=self.creep[self.creep_current][:-1, : 2 * self.batch]
-            .reshape(self.lags, self.batch, 2)
-            .copy(),
+            creep=self.creep.reshape(self.lags, self.batch, 2).copy(),
             flexure_position=self.stages(_X).copy(),
             flexure_velocity=self.stages(_XDOT).copy(),
         )
 
     def stages(self, row: int | slice) -> FloatArray:
-        """(B, 2) view of one main-buffer row (or (n, B, 2) of a slice of rows), no padding."""
-        return self.rows[row, : 2 * self.batch].reshape(
-            *np.shape(self.rows[row])[:-1], self.batch, 2
-        )
+        """(B, 2) view of one main-buffer row (or (n, B, 2) of a slice of rows)."""
+        return self.rows[row].reshape(*np.shape(self.rows[row])[:-1], self.batch, 2)
 
     def command(self, u: npt.ArrayLike) -> FloatArray:
         """Validate the amplifier input: (B, 2) or (2,) (same for every stage), finite, volts."""
-        command = np.asarray(u, dtype=np.float64)
-        if command.shape == (2,):
-            command = np.broadcast_to(command, (self.batch, 2))
-        if command.shape != (self.batch, 2):
-            raise ValueError(f"u must have shape ({self.batch}, 2) or (2,), got {command.shape}")
-        if not np.isfinite(command).all():
-            raise ValueError(
-                "u contains non-finite values (NaN/inf); the stage state was not changed"
-            )
-        return command
+        return _checked_command(u, self.batch)
+
+    def hysteresis(self, out: FloatArray) -> None:
+        """
+        (H1) in the offset form (H2): ``d = W v + s ((p_1 + p_2) + ... + p_N)`` (m) into ``out``.
+
+        The operators are summed one after the other in operator order, as in ``_ScalarKernel``.
+        """
+        disc = self.disc
+        rows = self.rows
+        np.multiply(rows[_V], disc.hysteresis_gain, out=out)
+        if self.operators:
+            total = self.play_sum
+            if self.operators == 1:
+                np.copyto(total, rows[_V + 1])
+            else:
+                np.add(rows[_V + 1], rows[_V + 2], out=total)
+            for row in range(_V + 3, _V + 1 + self.operators):
+                total += rows[row]
+            total *= disc.play_weight
+            out += total
+
+    def creep_total(self) -> None:
+        """``C = (c_1 + c_2) + ... + c_K`` (m) into its row, lag after lag."""
+        total = self.rows[_CREEP]
+        np.copyto(total, self.creep[0])
+        for lag in range(1, self.lags):
+            total += self.creep[lag]
 
     def advance(self, command: FloatArray) -> None:
         """
         Advance one control period with the amplifier input held (docs/stage_model.md, section 3).
 
-        Per sub-step h (amplifier target T held by the DAC, e = T - v):
+        Per sub-step h (amplifier target T held by the DAC, e = T - v), every stage and axis:
             dv = clip((1 - exp(-h/tau)) e, -S h, S h)                          (A1, A2)
             v += dv;  p_j = clip(p_j - dv, -2 r_j, 0)                           (H2)
-            d = W v + s sum_j p_j                                               (H1)
-            [x, x'] = phi [x, x'] + g_hold (d0 + C) + g_shape (d1 - d0)        (F2)
-        and once per period the creep lags (exact for their mean input):
+            d1 = W v + s sum_j p_j                                              (H1)
+            [x, x'] = (Phi [x, x'] + g_hold (d0 + C)) + g_shape (d1 - d0)        (F2)
+        with g_shape = g_ramp where the sub-step slews, else g_exp; and once per period the creep
+        lags (exact for their mean input):
             c_k = a_k c_k + (1 - a_k) gamma (d_start + d_end) / 2,  a_k = exp(-dt / tau_k)   (C1)
+            C = sum_k c_k
+        Units: V (v, T, e), m (d, C, c_k, x), m/s (x'). Each sum is evaluated left to right in the
+        order written (Phi [x, x'] as ``Phi_0 x + Phi_1 x'``), the order ``_ScalarKernel`` uses.
         """
         disc = self.disc
         rows = self.rows
+        # DAC (quantise, saturate) -> amplifier input clamp -> gain -> output clamp, merged (A0)
         target = self.target
-        # DAC (quantise, saturate) -> amplifier input clamp -> gain -> output clamp, merged (A0);
-        # the padding keeps its 0 V target
-        commanded = self.command_target
-        np.multiply(command.reshape(-1), disc.dac_inv_lsb, out=commanded)
-        commanded += disc.dac_code_offset
-        np.rint(commanded, out=commanded)
-        commanded *= disc.target_per_code
-        commanded += disc.target_offset
-        np.clip(commanded, disc.target_min, disc.target_max, out=commanded)
+        np.multiply(command.reshape(-1), disc.dac_inv_lsb, out=target)
+        target += disc.dac_code_offset
+        np.rint(target, out=target)
+        target *= disc.target_per_code
+        target += disc.target_offset
+        np.clip(target, disc.target_min, disc.target_max, out=target)
 
         voltage = rows[_V]
         first_play = _V + 1
         play = rows[first_play:]
-        hysteresis_rows = rows[_V:]
-        flexure_rows = rows[:_V]
         error = self.error
         step_v = self.step_v
+        partial = self.partial
+        term = self.term
+        flexure = rows[:2]
         np.subtract(target, voltage, out=error)
         # |e| only shrinks during the period, so the first sub-step decides whether any row slews;
         # the clip is the identity for the rows that do not
@@ -792,9 +833,8 @@ class _StageKernel:
             np.abs(error, out=self.magnitude).max(initial=0.0) * disc.amp_fraction
             > disc.slew_step_v
         )
-        creep = self.creep[self.creep_current]
-        creep[-1] = rows[_D_A]
-        new_in_b = True
+        np.copyto(self.d_start, rows[_D_A])
+        new, old = _D_B, _D_A
         for substep in range(disc.substeps):
             if substep:
                 np.subtract(target, voltage, out=error)
@@ -807,26 +847,321 @@ class _StageKernel:
             voltage += step_v
             play -= step_v
             np.clip(play, disc.play_floor, 0.0, out=play)
-            np.matmul(
-                disc.hysteresis_weights, hysteresis_rows, out=rows[_D_B if new_in_b else _D_A]
-            )
-            np.matmul(disc.flexure_exp[new_in_b], flexure_rows, out=self.flexure_next)
+            self.hysteresis(rows[new])
+            np.add(rows[old], rows[_CREEP], out=self.base)
+            np.subtract(rows[new], rows[old], out=self.delta)
+            np.multiply(self.phi_x, rows[_X], out=partial)
+            np.multiply(self.phi_v, rows[_XDOT], out=term)
+            partial += term
+            np.multiply(self.g_hold, self.base, out=term)
+            partial += term
+            np.multiply(self.g_exp, self.delta, out=term)
             if slewing:
-                np.matmul(disc.flexure_ramp[new_in_b], flexure_rows, out=self.flexure_ramp)
-                np.copyto(self.flexure_next, self.flexure_ramp, where=self.ramp_mask)
-            rows[:2] = self.flexure_next
-            new_in_b = not new_in_b
-        if not new_in_b:  # odd sub-step count: the final d is in d_b
-            rows[_D_A] = rows[_D_B]
-        creep[-1] += rows[_D_A]
-        following = self.creep[1 - self.creep_current]
-        np.matmul(disc.creep_matrix, creep, out=following[:-1])
-        np.matmul(disc.creep_sum, following[:-1], out=rows[_CREEP])
-        self.creep_current = 1 - self.creep_current
+                np.multiply(self.g_ramp, self.delta, out=self.ramp)
+                self.ramp += partial
+            np.add(partial, term, out=flexure)
+            if slewing:
+                np.copyto(flexure, self.ramp, where=self.ramp_mask)
+            new, old = old, new
+        if old != _D_A:  # odd sub-step count: the final d is in d_b
+            rows[_D_A] = rows[old]
+        d_sum = self.d_start
+        d_sum += rows[_D_A]
+        self.creep *= self.creep_decay
+        np.multiply(self.creep_gain, d_sum, out=self.creep_term)
+        self.creep += self.creep_term
+        self.creep_total()
 
     def true_position(self) -> FloatArray:
         """(K) applied to the flexure coordinates, (B, 2) m."""
         return _couple(self.stages(_X), self.params)
+
+    def amplifier_voltage(self) -> FloatArray:
+        """Stack voltages (B, 2) V (a copy)."""
+        return self.stages(_V).copy()
+
+
+# |x| < 2**51 plus 1.5 * 2**52 lands in [2**52, 2**53), where floats are the integers: the sum
+# is x rounded to the nearest integer, ties to even (the hardware's default mode)
+_RINT_SHIFT = 6755399441055744.0  # 1.5 * 2**52
+_RINT_SHIFT_LIMIT = 2251799813685248.0  # 2**51
+_RINT_EXACT = 4503599627370496.0  # 2**52: every float at least this large is an integer
+
+
+def _rint(value: float) -> float:
+    """
+    ``numpy.rint`` of one float: nearest integer, ties to even, a zero keeps its sign.
+
+    As numpy: ``rint(-0.3) = -0.0``, ``rint(2.5) = 2.0``.
+
+    ``(x + 1.5 2^52) - 1.5 2^52`` is the hardware's round-to-nearest-even for ``|x| < 2^51`` and
+    costs two additions, against ~100 ns for ``float(round(x))``.
+    """
+    if -_RINT_SHIFT_LIMIT < value < _RINT_SHIFT_LIMIT:
+        rounded = (value + _RINT_SHIFT) - _RINT_SHIFT
+        return rounded if rounded != 0.0 else math.copysign(0.0, value)
+    if -_RINT_EXACT < value < _RINT_EXACT:
+        return float(round(value))
+    return value  # integral already, or inf / NaN
+
+
+class _ScalarKernel:
+    """
+    One stage (B = 1) in Python floats: ``_StageKernel``'s equations, operands and order.
+
+    numpy spends ~1 us per ufunc call on arrays of two elements and a period makes ~150 calls
+    (~110 us per sample of one stage); here every equation of ``_StageKernel.advance`` is written
+    out per axis with the same operation sequence (a + b + c as (a + b) + c, the same constants
+    from ``_discretise``), which IEEE-754 rounds identically (~10 us per sample). The clips follow
+    numpy's semantics where ties and zeros could tell them apart: ``np.clip`` with scalar bounds
+    keeps a value equal to a bound (and its sign of zero), with the per-operator floor array it
+    returns the bound.
+
+    State per axis (suffix _x, _y): v, the plays p_j, the creep lags c_k, the flexure coordinate
+    q and its rate w (x, x' of ``_StageKernel``), d and C; flexure coefficients are named by
+    row and column over (q, w).
+    """
+
+    batch = 1
+
+    def __init__(self, params: StageParams, dt: float) -> None:
+        self.params = params
+        self.dt = _check_dt(dt)
+        self.disc = disc = _discretise(params, self.dt)
+        self.operators = params.hysteresis_operators
+        self.lags = creep_time_constants_s(params).size
+        self._floors = tuple(disc.play_floor[:, 0].tolist())
+        (self._phi_qq, self._phi_qw), (self._phi_wq, self._phi_ww) = disc.flexure_phi.tolist()
+        self._hold_q, self._hold_w = disc.flexure_hold.tolist()
+        self._exp_q, self._exp_w = disc.flexure_exp.tolist()
+        self._ramp_q, self._ramp_w = disc.flexure_ramp.tolist()
+        self._creep_coefficients = tuple(
+            zip(disc.creep_decay.tolist(), disc.creep_gain.tolist(), strict=True)
+        )
+        self._sensor = _sensor_constants(params)
+        self.load(StageState.initial(params))
+
+    def load(self, state: StageState) -> None:
+        """Take ``state`` (validated, B = 1) and derive C and d from it."""
+        _checked_state(state, self.params, 1, self.lags)
+        ((self._v_x, self._v_y),) = state.amplifier_voltage.tolist()
+        self._play_x = state.play[:, 0, 0].tolist()
+        self._play_y = state.play[:, 0, 1].tolist()
+        self._creep_x = state.creep[:, 0, 0].tolist()
+        self._creep_y = state.creep[:, 0, 1].tolist()
+        ((self._q_x, self._q_y),) = state.flexure_position.tolist()
+        ((self._w_x, self._w_y),) = state.flexure_velocity.tolist()
+        self._total_x = _sum_in_order(self._creep_x)
+        self._total_y = _sum_in_order(self._creep_y)
+        self._d_x = self._hysteresis(self._v_x, self._play_x)
+        self._d_y = self._hysteresis(self._v_y, self._play_y)
+
+    def snapshot(self) -> StageState:
+        """The current state as a new ``StageState`` of B = 1."""
+        return StageState(
+            amplifier_voltage=np.array([[self._v_x, self._v_y]]),
+            play=np.array([self._play_x, self._play_y]).T.reshape(self.operators, 1, 2).copy(),
+            creep=np.array([self._creep_x, self._creep_y]).T.reshape(self.lags, 1, 2).copy(),
+            flexure_position=np.array([[self._q_x, self._q_y]]),
+            flexure_velocity=np.array([[self._w_x, self._w_y]]),
+        )
+
+    def _hysteresis(self, voltage: float, play: list[float]) -> float:
+        """(H1): ``W v + s ((p_1 + p_2) + ... + p_N)`` (m), as ``_StageKernel.hysteresis``."""
+        disc = self.disc
+        if not play:
+            return disc.hysteresis_gain * voltage
+        return disc.hysteresis_gain * voltage + disc.play_weight * _sum_in_order(play)
+
+    def command(self, u: npt.ArrayLike) -> tuple[float, float]:
+        """``_checked_command`` for B = 1, returning (u_x, u_y) V; float64 arrays skip numpy."""
+        if type(u) is np.ndarray and u.dtype is _FLOAT64 and u.shape in _COMMAND_SHAPES:
+            u_x, u_y = (u if u.ndim == 1 else u[0]).tolist()
+            if u_x - u_x == 0.0 and u_y - u_y == 0.0:  # both finite (inf - inf is NaN)
+                return u_x, u_y
+        u_x, u_y = _checked_command(u, 1).reshape(2).tolist()
+        return u_x, u_y
+
+    def advance(self, command: tuple[float, float]) -> None:
+        """
+        ``_StageKernel.advance`` for one stage, operation for operation (see there).
+
+        (A0) ``T = clip(rint(u / q - u_min / q) G q + G u_min, T_min, T_max)`` (V); per sub-step
+        (A1, A2), (H2), (H1), (F2); once per period (C1).
+        """
+        disc = self.disc
+        floors = self._floors
+        amp_fraction = disc.amp_fraction
+        slew = disc.slew_step_v
+        hysteresis_gain = disc.hysteresis_gain
+        play_weight = disc.play_weight
+        phi_qq, phi_qw, phi_wq, phi_ww = self._phi_qq, self._phi_qw, self._phi_wq, self._phi_ww
+        hold_q, hold_w = self._hold_q, self._hold_w
+        exp_q, exp_w = self._exp_q, self._exp_w
+        ramp_q, ramp_w = self._ramp_q, self._ramp_w
+        play_x, play_y = self._play_x, self._play_y
+        operators = range(self.operators)
+
+        targets = []
+        for u in command:
+            target = _rint(u * disc.dac_inv_lsb + disc.dac_code_offset)
+            target = target * disc.target_per_code + disc.target_offset
+            if target < disc.target_min:
+                target = disc.target_min
+            elif target > disc.target_max:
+                target = disc.target_max
+            targets.append(target)
+        target_x, target_y = targets
+
+        v_x, v_y = self._v_x, self._v_y
+        q_x, q_y = self._q_x, self._q_y
+        w_x, w_y = self._w_x, self._w_y
+        d_x, d_y = self._d_x, self._d_y
+        total_x, total_y = self._total_x, self._total_y
+        start_x, start_y = d_x, d_y
+        error_x = target_x - v_x
+        error_y = target_y - v_y
+        slewing = max(abs(error_x), abs(error_y)) * amp_fraction > slew
+        ramping_x = ramping_y = False
+        for substep in range(disc.substeps):
+            if substep:
+                error_x = target_x - v_x
+                error_y = target_y - v_y
+            step_x = error_x * amp_fraction
+            step_y = error_y * amp_fraction
+            if slewing:
+                ramping_x = abs(step_x) > slew
+                ramping_y = abs(step_y) > slew
+                if step_x < -slew:
+                    step_x = -slew
+                elif step_x > slew:
+                    step_x = slew
+                if step_y < -slew:
+                    step_y = -slew
+                elif step_y > slew:
+                    step_y = slew
+            v_x += step_x
+            v_y += step_y
+            sum_x = sum_y = 0.0
+            for j in operators:
+                floor = floors[j]
+                p_x = play_x[j] - step_x
+                if p_x <= floor:
+                    p_x = floor
+                elif p_x >= 0.0:
+                    p_x = 0.0
+                play_x[j] = p_x
+                p_y = play_y[j] - step_y
+                if p_y <= floor:
+                    p_y = floor
+                elif p_y >= 0.0:
+                    p_y = 0.0
+                play_y[j] = p_y
+                if j:
+                    sum_x += p_x
+                    sum_y += p_y
+                else:
+                    sum_x = p_x
+                    sum_y = p_y
+            if floors:
+                new_x = hysteresis_gain * v_x + play_weight * sum_x
+                new_y = hysteresis_gain * v_y + play_weight * sum_y
+            else:
+                new_x = hysteresis_gain * v_x
+                new_y = hysteresis_gain * v_y
+            base = d_x + total_x
+            delta = new_x - d_x
+            part_q = (phi_qq * q_x + phi_qw * w_x) + hold_q * base
+            part_w = (phi_wq * q_x + phi_ww * w_x) + hold_w * base
+            if ramping_x:
+                q_x = part_q + ramp_q * delta
+                w_x = part_w + ramp_w * delta
+            else:
+                q_x = part_q + exp_q * delta
+                w_x = part_w + exp_w * delta
+            base = d_y + total_y
+            delta = new_y - d_y
+            part_q = (phi_qq * q_y + phi_qw * w_y) + hold_q * base
+            part_w = (phi_wq * q_y + phi_ww * w_y) + hold_w * base
+            if ramping_y:
+                q_y = part_q + ramp_q * delta
+                w_y = part_w + ramp_w * delta
+            else:
+                q_y = part_q + exp_q * delta
+                w_y = part_w + exp_w * delta
+            d_x, d_y = new_x, new_y
+
+        creep_x, creep_y = self._creep_x, self._creep_y
+        sum_x = start_x + d_x
+        sum_y = start_y + d_y
+        for k, (decay, gain) in enumerate(self._creep_coefficients):
+            c_x = creep_x[k] * decay + gain * sum_x
+            c_y = creep_y[k] * decay + gain * sum_y
+            creep_x[k] = c_x
+            creep_y[k] = c_y
+            if k:
+                total_x += c_x
+                total_y += c_y
+            else:
+                total_x = c_x
+                total_y = c_y
+        self._v_x, self._v_y = v_x, v_y
+        self._q_x, self._q_y = q_x, q_y
+        self._w_x, self._w_y = w_x, w_y
+        self._d_x, self._d_y = d_x, d_y
+        self._total_x, self._total_y = total_x, total_y
+
+    def _position(self) -> tuple[float, float]:
+        """``_couple``: ``A_x = c_yx q_y + q_x``, ``A_y = c_xy q_x + q_y`` (m)."""
+        params = self.params
+        return (
+            self._q_y * params.coupling_y_to_x + self._q_x,
+            self._q_x * params.coupling_x_to_y + self._q_y,
+        )
+
+    def true_position(self) -> FloatArray:
+        """Noise-free displacement (1, 2) m."""
+        return np.array([self._position()])
+
+    def amplifier_voltage(self) -> FloatArray:
+        """Stack voltages (1, 2) V."""
+        return np.array([[self._v_x, self._v_y]])
+
+    def measure(self, noise_x: float, noise_y: float) -> FloatArray:
+        """
+        ``_sense(true position + noise)`` (m, (1, 2)), operation for operation.
+
+            y = clip(A + n, sensor_min, sensor_max) * k_s                    (S1, V)
+            code = clip(rint((y - adc_min) / lsb), 0, 2^bits - 1)            (S2)
+            measured = (adc_min + code * lsb) / k_s                          (S3, m)
+        """
+        low, high, scale, offset, top, lsb_v, adc_min, inverse_gain = self._sensor
+        readings = []
+        for noise, position in zip((noise_x, noise_y), self._position()):
+            reading = noise + position
+            if reading < low:
+                reading = low
+            elif reading > high:
+                reading = high
+            code = _rint(reading * scale - offset)
+            if code < 0.0:
+                code = 0.0
+            elif code > top:
+                code = top
+            readings.append((code * lsb_v + adc_min) * inverse_gain)
+        return np.array([readings])
+
+
+_FLOAT64 = np.dtype(np.float64)
+_COMMAND_SHAPES = ((2,), (1, 2))
+
+
+def _sum_in_order(values: list[float]) -> float:
+    """``(v_1 + v_2) + ... + v_n`` left to right (the builtin ``sum`` compensates since 3.12)."""
+    total = values[0]
+    for value in values[1:]:
+        total += value
+    return total
 
 
 # --------------------------------------------------------------------------------------------
@@ -840,7 +1175,8 @@ def stage_update(
     """
     Next state after one control period ``dt`` (s) with amplifier input ``u`` (B, 2) V held.
 
-    Pure: ``state`` is not modified. See ``_StageKernel.advance`` for the equations. Raises
+    Pure: ``state`` is not modified. See ``_StageKernel.advance`` for the equations (this is the
+    numpy kernel at every B; ``PiezoStage`` at B = 1 gives the same numbers bit for bit). Raises
     ``ValueError`` for a non-finite ``u``, a bad shape or a non-positive ``dt``.
     """
     kernel = _StageKernel(params, dt, state.batch)
@@ -869,16 +1205,23 @@ def stage_output(state: StageState, noise: npt.ArrayLike, params: StageParams) -
 
 def _sense(position: FloatArray, params: StageParams) -> FloatArray:
     """(S1)-(S3) in place on ``position`` (true position + noise, m); returns it."""
-    lsb_v = (params.adc_max_v - params.adc_min_v) / 2.0**params.adc_bits
-    np.clip(position, params.sensor_min_m, params.sensor_max_m, out=position)
-    position *= params.sensor_gain_v_per_m / lsb_v
-    position -= params.adc_min_v / lsb_v
+    low, high, scale, offset, top, lsb_v, adc_min, inverse_gain = _sensor_constants(params)
+    np.clip(position, low, high, out=position)
+    position *= scale
+    position -= offset
     np.rint(position, out=position)
-    np.clip(position, 0.0, 2.0**params.adc_bits - 1.0, out=position)
+    np.clip(position, 0.0, top, out=position)
     position *= lsb_v
-    position += params.adc_min_v
-    position *= 1.0 / params.sensor_gain_v_per_m
+    position += adc_min
+    position *= inverse_gain
     return position
+
+
+#: Noise samples the scalar path draws from the generator at once. Generator.standard_normal
+#: yields the same stream in blocks as one (1, 2) draw at a time (ziggurat, one 64-bit word per
+#: attempt, nothing cached between calls; test_model_scalar.py checks it); a draw costs ~0.5 us
+#: per call against ~10 ns per value in a block.
+_NOISE_BLOCK_SAMPLES = 512
 
 
 class PiezoStage:
@@ -890,10 +1233,21 @@ class PiezoStage:
     noise_rms``, one draw per ``measure()`` call, so a run is reproducible bit for bit and a batch
     of 1 gives the stream of a single run. ``seed=None`` draws fresh entropy once; ``reset()``
     restarts that same stream.
+
+    B = 1 runs a scalar fast path (``_ScalarKernel``: Python floats, ~4x faster than numpy on
+    arrays of two) that gives the numpy kernel's numbers bit for bit, noise included (it takes
+    the same normals from the same generator, a block at a time). ``fast_path=False`` runs the
+    numpy kernel at B = 1 too (for tests and benchmarks).
     """
 
     def __init__(
-        self, params: StageParams, control_rate_hz: float, batch: int = 1, seed: int | None = 0
+        self,
+        params: StageParams,
+        control_rate_hz: float,
+        batch: int = 1,
+        seed: int | None = 0,
+        *,
+        fast_path: bool = True,
     ) -> None:
         if (
             isinstance(control_rate_hz, bool)
@@ -908,9 +1262,18 @@ class PiezoStage:
             isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
         ):
             raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+        if not isinstance(fast_path, bool):
+            raise ValueError(f"fast_path must be a bool, got {fast_path!r}")
+        _check_batch(batch)
         self.params = params
         self.control_rate_hz = float(control_rate_hz)
-        self._kernel = _StageKernel(params, 1.0 / self.control_rate_hz, batch)
+        dt = 1.0 / self.control_rate_hz
+        self._scalar: _ScalarKernel | None = (
+            _ScalarKernel(params, dt) if batch == 1 and fast_path else None
+        )
+        self._kernel: _StageKernel | _ScalarKernel = (
+            self._scalar if self._scalar is not None else _StageKernel(params, dt, batch)
+        )
         self._seed = np.random.SeedSequence(seed)
         self.reset()
 
@@ -942,7 +1305,7 @@ class PiezoStage:
     @property
     def amplifier_voltage(self) -> FloatArray:
         """Stack voltages (B, 2) V."""
-        return self._kernel.stages(_V).copy()
+        return self._kernel.amplifier_voltage()
 
     @property
     def state(self) -> StageState:
@@ -954,6 +1317,8 @@ class PiezoStage:
         self._kernel.load(StageState.initial(self.params, self.batch))
         self._steps = 0
         self._rng = np.random.Generator(np.random.PCG64(self._seed))
+        self._noise: list[float] = []
+        self._noise_next = 0
 
     def measure(self) -> FloatArray:
         """
@@ -961,6 +1326,15 @@ class PiezoStage:
 
         Time does not advance.
         """
+        if self._scalar is not None:
+            index = self._noise_next
+            if index == len(self._noise):
+                block = self._rng.standard_normal(2 * _NOISE_BLOCK_SAMPLES)
+                block *= self.params.noise_rms
+                self._noise = block.tolist()
+                index = 0
+            self._noise_next = index + 2
+            return self._scalar.measure(self._noise[index], self._noise[index + 1])
         noise = self._rng.standard_normal((self.batch, 2))
         noise *= self.params.noise_rms
         noise += self._kernel.true_position()
@@ -972,5 +1346,6 @@ class PiezoStage:
 
         A non-finite or mis-shaped ``u`` raises ``ValueError`` and leaves the state unchanged.
         """
-        self._kernel.advance(self._kernel.command(u))
+        kernel = self._kernel
+        kernel.advance(kernel.command(u))  # type: ignore[arg-type]
         self._steps += 1

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+import math
 from typing import Optional
 
 import numpy as np
@@ -100,16 +101,19 @@ class CommandGuard:
         """
         Take a command (V) received at ``now`` (s).
 
-        Returns None when accepted, else why it was refused.
+        Returns None when accepted, else why it was refused. Two axes in plain floats: numpy's
+        per-call overhead on 2-vectors was 10 % of the driver's CPU (issue #8's profile).
         """
-        u = np.asarray(command, dtype=float).reshape(2)
-        lo, hi = np.asarray(self.config.u_min), np.asarray(self.config.u_max)
+        u_x, u_y = (float(v) for v in np.reshape(command, 2))
+        (lo_x, lo_y), (hi_x, hi_y) = self.config.u_min, self.config.u_max
         margin = self.config.refuse_margin
-        if not np.all(np.isfinite(u)):
-            reason = f"command {u.tolist()} V is not finite"
-        elif np.any(u < lo - margin) or np.any(u > hi + margin):
+        if not (math.isfinite(u_x) and math.isfinite(u_y)):
+            reason = f"command {[u_x, u_y]} V is not finite"
+        elif not (
+            lo_x - margin <= u_x <= hi_x + margin and lo_y - margin <= u_y <= hi_y + margin
+        ):
             reason = (
-                f"command {u.tolist()} V is outside the limits {lo.tolist()}..{hi.tolist()} V "
+                f"command {[u_x, u_y]} V is outside the limits {[lo_x, lo_y]}..{[hi_x, hi_y]} V "
                 f"by more than {margin} V"
             )
         else:
@@ -117,7 +121,7 @@ class CommandGuard:
         if reason:
             self.refused += 1
             return reason
-        self._target = np.clip(u, lo, hi)
+        self._target = np.array([min(max(u_x, lo_x), hi_x), min(max(u_y, lo_y), hi_y)])
         self._last_accept_time = now
         if self.state is GuardState.STALE:
             self.state = GuardState.RECOVERING
@@ -133,7 +137,7 @@ class CommandGuard:
             self.state = GuardState.STALE
             self.stale_events += 1
         if self.state is GuardState.STALE:
-            self.output = self._ramp_toward(np.asarray(self.config.safe_value, float), dt)
+            self.output = self._ramp_toward(self.config.safe_value, dt)
         elif self.state is GuardState.RECOVERING:
             self.output = self._ramp_toward(self._target, dt)
             if np.array_equal(self.output, self._target):
@@ -142,6 +146,12 @@ class CommandGuard:
             self.output = self._target.copy()
         return self.output.copy()
 
-    def _ramp_toward(self, goal: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    def _ramp_toward(self, goal: ArrayLike, dt: float) -> NDArray[np.float64]:
+        """``output + clip(goal - output, -step, step)``, step = ramp_rate * dt (V)."""
         step = self.config.ramp_rate * dt
-        return self.output + np.clip(goal - self.output, -step, step)
+        return np.array(
+            [
+                current + min(max(float(target) - current, -step), step)
+                for current, target in zip(self.output.tolist(), np.reshape(goal, 2).tolist())
+            ]
+        )

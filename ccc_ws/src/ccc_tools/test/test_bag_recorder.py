@@ -225,7 +225,7 @@ def test_subscription_takes_the_strongest_qos_all_publishers_offer() -> None:
         ReliabilityPolicy.RELIABLE,
         DurabilityPolicy.TRANSIENT_LOCAL,
     )
-    assert (qos.history, qos.depth) == (HistoryPolicy.KEEP_LAST, SUBSCRIPTION_DEPTH)
+    assert (qos.history, qos.depth) == (HistoryPolicy.KEEP_ALL, SUBSCRIPTION_DEPTH)
     qos = subscription_qos([latched, reliable])
     assert (qos.reliability, qos.durability) == (
         ReliabilityPolicy.RELIABLE,
