@@ -179,10 +179,6 @@ class IntraProcessPublisher:
         else:
             self._dds.publish(msg)
 
-    def wait_for_all_acked(self, timeout: Any) -> bool:
-        """The DDS publisher's acknowledgement wait (the local subscribers have everything)."""
-        return bool(self._dds.wait_for_all_acked(timeout))
-
     def destroy(self) -> None:
         self._dds.destroy()
 

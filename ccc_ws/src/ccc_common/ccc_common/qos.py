@@ -24,25 +24,24 @@ REFERENCE = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
 )
 #: Sample streams a recorder must not lose, and lockstep traffic where one loss stalls the run. The
-#: depth (1 s at 1 kHz) lets a subscriber that falls behind for a moment (a recorder flushing a
-#: chunk, a busy core) catch up instead of losing samples.
+#: writer's depth is its retransmission window: 10 s at 1 kHz, 1 s of a composed lockstep run
+#: (10,000 samples/s), so a reader in another process that falls behind for a moment (a recorder
+#: flushing a chunk, a busy core) is served again instead of losing samples. A few hundred kB per
+#: topic.
 STREAM = QoSProfile(
-    depth=1000,
+    depth=10000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
 )
 #: Observers that must see every sample (recorders, tests): keep-all, so a reader that takes late
-#: loses nothing from its own history; a lockstep driver waits for every reader's acknowledgement
-#: every :data:`LOCKSTEP_ACK_INTERVAL` samples, so the writer's history (STREAM's depth) never
-#: overwrites a sample a reader has not received. In real time nothing waits for observers.
+#: loses nothing from its own history (the writer's STREAM depth bounds what it can re-send).
 RECORD = QoSProfile(
     depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_ALL,
 )
-LOCKSTEP_ACK_INTERVAL = 200
 #: Real-time consumers that only want the newest sample.
 LATEST = QoSProfile(
     depth=1,

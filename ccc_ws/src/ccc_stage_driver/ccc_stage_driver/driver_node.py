@@ -33,7 +33,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -61,10 +60,6 @@ def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
     msg.header.frame_id = frame_id
     msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
     return msg
-
-
-#: Longest a lockstep driver waits for its samples' acknowledgements (a reader that died).
-ACK_TIMEOUT = Duration(seconds=1.0)
 
 
 class StageDriver(Node):
@@ -117,7 +112,6 @@ class StageDriver(Node):
             "late_commands": 0,
             "skipped_ticks": 0,
             "unmatched_commands": 0,
-            "ack_timeouts": 0,
         }
         self.tick_lateness_ns: deque[int] = deque(maxlen=5000)
         self._next_clock_ns = 0
@@ -178,11 +172,6 @@ class StageDriver(Node):
         self._position_pub.publish(self._pending_msg)
         self._last_publish_wall = time.monotonic()
         self._published_at.setdefault(self.k, self._last_publish_wall)
-        if self.mode == "lockstep" and self.k and not self.k % qos.LOCKSTEP_ACK_INTERVAL:
-            # a lockstep run goes as fast as the controller answers: a recorder or plot in
-            # another process must not fall further behind than the publisher's history
-            if not self._position_pub.wait_for_all_acked(ACK_TIMEOUT):
-                self.counts["ack_timeouts"] += 1
         if self.mode == "lockstep" and stamp_ns >= self._next_clock_ns:
             self._clock_pub.publish(ClockMsg(clock=stamp))
             self._next_clock_ns = stamp_ns + self.clock_period_ns
