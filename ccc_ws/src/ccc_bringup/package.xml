@@ -17,6 +17,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
@@ -27,7 +28,7 @@
   <test_depend>std_srvs</test_depend>
   <test_depend>nav_msgs</test_depend>
   <test_depend>trajectory_msgs</test_depend>
-  <test_depend>diagnostic_msgs</test_depend>
+  <test_depend>lifecycle_msgs</test_depend>
   <test_depend>python3-numpy</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

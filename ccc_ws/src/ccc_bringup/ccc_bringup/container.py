@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+import time
 from typing import Any, Mapping, Optional, Sequence
 
 from rclpy.context import Context
@@ -29,7 +30,11 @@ from rclpy.node import Node
 from ccc_bringup.launcher import recorder_arguments, suite_argument_parser, suite_options
 from ccc_bringup.suite import lockstep_overrides, NodeSpec, ros_arguments, SUITE
 from ccc_common.intra_process import IntraProcessBus
-from ccc_common.node_main import run_nodes
+from ccc_common.node_main import run_nodes, spin_nodes
+
+
+#: How long the other nodes of a container spin before the stage driver starts sampling.
+SETTLE_S = 0.5
 
 
 def node_class(module: str, name: str) -> Any:
@@ -64,6 +69,11 @@ def compose(
             node_overrides.update((overrides or {}).get(spec.executable, {}))
             arguments = ros_arguments(spec, node_overrides, namespace)
             cls = node_class(spec.module, spec.node_class)
+            if spec.executable == "stage_driver" and nodes:
+                # let the others take the latched path first: the controller's conversion of
+                # the reference chunks (~0.25 s) would otherwise delay the driver's first ticks
+                settle = time.monotonic() + SETTLE_S
+                spin_nodes(nodes, bus, until=lambda: time.monotonic() > settle)
             nodes.append(cls(intra_process=bus, cli_args=arguments, **options))
     except BaseException:
         for node in reversed(nodes):

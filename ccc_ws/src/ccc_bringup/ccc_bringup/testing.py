@@ -12,7 +12,10 @@ import os
 import random
 import threading
 import time
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, Vector3Stamped
 
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -26,6 +29,7 @@ import rclpy
 from rclpy.node import Node
 
 from ccc_bringup.launcher import NodeProcess, start_process, start_suite, stop_all
+from ccc_common.qos import STREAM
 
 
 def private_ros_env() -> dict[str, str]:
@@ -149,6 +153,46 @@ class GraphClient:
         )
 
 
+class DriverResponder:
+    """A stand-in controller: answers every sample with ``self.command`` while ``answering``."""
+
+    def __init__(self, client: GraphClient) -> None:
+        self.command = (1.0, 1.0)
+        self.answering = True
+        self.frame_id: Optional[str] = None  # None: the sample's own frame (the driver's)
+        self.lock = threading.Lock()
+        self.pub = client.node.create_publisher(Vector3Stamped, "/stage/command", STREAM)
+        client.node.create_subscription(PointStamped, "/stage/position", self._on_position, STREAM)
+        self.diagnostics: list[dict] = []
+        client.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+
+    def _on_position(self, msg: PointStamped) -> None:
+        if self.answering:
+            out = Vector3Stamped()
+            out.header.stamp = msg.header.stamp
+            out.header.frame_id = self.frame_id or msg.header.frame_id
+            out.vector.x, out.vector.y = self.command
+            self.pub.publish(out)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == "/stage_driver: stage":  # the node's fully qualified name
+                values = {kv.key: kv.value for kv in status.values}
+                self.diagnostics.append(dict(values, level=status.level, message=status.message))
+
+    def latest(self) -> dict:
+        return self.diagnostics[-1] if self.diagnostics else {}
+
+    def wait_for(self, predicate, timeout: float, what: str) -> dict:
+        start = len(self.diagnostics)
+        wait_until(lambda: any(predicate(d) for d in self.diagnostics[start:]), timeout, what)
+        return next(d for d in self.diagnostics[start:] if predicate(d))
+
+
+def driver_output(d: dict) -> tuple[float, float]:
+    return float(d["output_x"]), float(d["output_y"])
+
+
 def node_path(node: str) -> str:
     """
     Return the fully qualified name a node's parameter services hang under.
@@ -170,6 +214,8 @@ def wait_until(
 
 
 __all__ = [
+    "DriverResponder",
+    "driver_output",
     "GraphClient",
     "NodeProcess",
     "node_path",

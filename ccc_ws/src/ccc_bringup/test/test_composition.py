@@ -42,7 +42,7 @@ def stamp_key(msg) -> int:
 
 def statuses(arrays, name: str) -> list[dict[str, str]]:
     return [
-        {kv.key: kv.value for kv in status.values}
+        {kv.key: kv.value for kv in status.values} | {"level": status.level}
         for array in list(arrays)
         for status in array.status
         if status.name == name
@@ -115,6 +115,7 @@ def test_composed_nodes_keep_their_names_parameters_and_topics(ros):
     sender = client.node.create_publisher(Vector3Stamped, "/stage/command", STREAM)
     wait_until(lambda: sender.get_subscription_count() >= 1, 10.0, "the driver's subscription")
     bad = Vector3Stamped()
+    bad.header.frame_id = "stage"
     bad.vector.x = math.nan
     for _ in range(20):
         sender.publish(bad)
@@ -130,3 +131,13 @@ def test_composed_nodes_keep_their_names_parameters_and_topics(ros):
     # deadline-driven real time: the tick statistics are reported, every tick is taken
     assert {"tick_lateness_p50_ms", "tick_lateness_p99_ms", "skipped_ticks"} <= set(driver)
     assert float(driver["samples_per_s"]) > 0.9 * RATE, driver
+    # and a second publisher on the command topic is a latched fault: one commander only
+    wait_until(
+        lambda: any(
+            "publishers on /stage/command" in s["fault"]
+            for s in statuses(arrays, "/stage_driver: stage")
+        ),
+        5.0,
+        "the second commander reported",
+    )
+    assert statuses(arrays, "/stage_driver: stage")[-1]["state"] == "fault"

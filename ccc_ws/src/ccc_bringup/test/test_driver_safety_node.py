@@ -8,52 +8,21 @@ controller) and reads the driver's /diagnostics.
 
 from __future__ import annotations
 
-import threading
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PointStamped, Vector3Stamped
+from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
 
 from ccc_bringup.suite import SUITE
-from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all, wait_until
-from ccc_common.qos import STREAM
+from ccc_bringup.testing import (
+    driver_output as out,
+    DriverResponder as Responder,
+    GraphClient,
+    private_ros_env,
+    start_suite,
+    stop_all,
+)
 
 pytestmark = pytest.mark.ros
 DRIVER = [spec for spec in SUITE if spec.executable == "stage_driver"]
-
-
-class Responder:
-    """Answers every sample with ``self.command`` while ``self.answering``."""
-
-    def __init__(self, client: GraphClient) -> None:
-        self.command = (1.0, 1.0)
-        self.answering = True
-        self.lock = threading.Lock()
-        self.pub = client.node.create_publisher(Vector3Stamped, "/stage/command", STREAM)
-        client.node.create_subscription(PointStamped, "/stage/position", self._on_position, STREAM)
-        self.diagnostics: list[dict] = []
-        client.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
-
-    def _on_position(self, msg: PointStamped) -> None:
-        if self.answering:
-            out = Vector3Stamped()
-            out.header.stamp = msg.header.stamp
-            out.vector.x, out.vector.y = self.command
-            self.pub.publish(out)
-
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name == "/stage_driver: stage":  # the node's fully qualified name
-                values = {kv.key: kv.value for kv in status.values}
-                self.diagnostics.append(dict(values, level=status.level, message=status.message))
-
-    def latest(self) -> dict:
-        return self.diagnostics[-1] if self.diagnostics else {}
-
-    def wait_for(self, predicate, timeout: float, what: str) -> dict:
-        start = len(self.diagnostics)
-        wait_until(lambda: any(predicate(d) for d in self.diagnostics[start:]), timeout, what)
-        return next(d for d in self.diagnostics[start:] if predicate(d))
 
 
 @pytest.fixture
@@ -65,15 +34,20 @@ def driver():
         env=env,
         echo=False,
         specs=DRIVER,
-        overrides={"stage_driver": {"command_timeout": 1.5, "ramp_rate": 20.0}},
+        # the upper limit at 6 V: 10 V would drive x past the sensor's 50 um full scale, which
+        # the sensor check rightly faults on (test_stage_driver_faults_on_an_implausible_sensor)
+        overrides={
+            "stage_driver": {
+                "command_timeout": 1.5,
+                "ramp_rate": 20.0,
+                "u_max_x": 6.0,
+                "u_max_y": 6.0,
+            }
+        },
     )
     yield responder
     stop_all(processes)
     client.close()
-
-
-def out(d: dict) -> tuple[float, float]:
-    return float(d["output_x"]), float(d["output_y"])
 
 
 def test_commands_are_clamped_refused_and_stale_commands_ramp_to_safe(driver):
@@ -81,16 +55,16 @@ def test_commands_are_clamped_refused_and_stale_commands_ramp_to_safe(driver):
     d = driver.wait_for(lambda d: out(d) == (3.0, 2.0), 15.0, "the driver to apply 3 V / 2 V")
     assert d["level"] == DiagnosticStatus.OK
 
-    driver.command = (10.3, 2.0)  # beyond the 10 V limit, within the 0.5 V margin: clamped
-    driver.wait_for(lambda d: out(d) == (10.0, 2.0), 5.0, "a clamped 10 V output")
+    driver.command = (6.3, 2.0)  # beyond the 6 V limit, within the 0.5 V margin: clamped
+    driver.wait_for(lambda d: out(d) == (6.0, 2.0), 5.0, "a clamped 6 V output")
 
     for bad in (
         (float("nan"), 2.0),
         (50.0, 2.0),
     ):  # not finite; far out of range (refused, not clamped)
-        driver.command = (10.0, 2.0)
+        driver.command = (6.0, 2.0)
         refused = int(
-            driver.wait_for(lambda d: out(d) == (10.0, 2.0), 5.0, "a valid command")[
+            driver.wait_for(lambda d: out(d) == (6.0, 2.0), 5.0, "a valid command")[
                 "refused_commands"
             ]
         )
@@ -98,7 +72,7 @@ def test_commands_are_clamped_refused_and_stale_commands_ramp_to_safe(driver):
         d = driver.wait_for(
             lambda d: int(d["refused_commands"]) > refused + 100, 5.0, f"{bad} refused"
         )
-        assert out(d) == (10.0, 2.0), "a refused command must not change the output"
+        assert out(d) == (6.0, 2.0), "a refused command must not change the output"
         assert d["level"] == DiagnosticStatus.OK
 
     # nothing but refused commands for longer than the timeout counts as no command at all

@@ -37,6 +37,7 @@ ROS_PACKAGES = frozenset(
         "trajectory_msgs",
         "diagnostic_msgs",
         "rosgraph_msgs",
+        "lifecycle_msgs",
         "builtin_interfaces",
         "launch",
         "launch_ros",
@@ -51,6 +52,7 @@ PYTHON_KEYS = {
     "matplotlib": "python3-matplotlib",
     "pytest": "python3-pytest",
     "setuptools": "python3-setuptools",
+    "grpc": "python3-grpcio",
 }
 #: pip-only dependencies without a rosdep key: ``rosbags`` (stated in the README's pip line) and
 #: the zstd module it needs (``backports.zstd`` before Python 3.14, ``compression.zstd`` from
@@ -61,6 +63,8 @@ PIP_ONLY = {
     "rosbags": {"ccc_tools", "ccc_bringup"},
     "backports": {"ccc_tools"},
     "compression": {"ccc_tools"},
+    # NI's Python API (PyPI, MIT): the nidaqmx backend and its fake device server only
+    "nidaqmx": {"ccc_stage_driver"},
 }
 
 #: Test files that import a package their package.xml cannot name: a test_depend on it would close

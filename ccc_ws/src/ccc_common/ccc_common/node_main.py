@@ -108,6 +108,27 @@ def spin_ready(executor: Any) -> None:
     executor.spin_until_future_complete(executor.create_task(_nothing), timeout_sec=1.0)
 
 
+def _serve_deadlines(timed: Sequence[Any]) -> Optional[int]:
+    """
+    Run the deadline work that is due (one tick per node); return the earliest next deadline.
+
+    Within :data:`EARLY_WAKE_NS` of a deadline the clock is polled: the executor's wait overshoots.
+    """
+    earliest: Optional[int] = None
+    for node in timed:
+        deadline = node.next_deadline_ns()
+        if deadline is None:
+            continue
+        if deadline - time.monotonic_ns() <= EARLY_WAKE_NS:
+            while time.monotonic_ns() < deadline:
+                pass
+            node.on_deadline(time.monotonic_ns())
+            deadline = node.next_deadline_ns()
+        if deadline is not None and (earliest is None or deadline < earliest):
+            earliest = deadline
+    return earliest
+
+
 def spin_nodes(
     nodes: Sequence[Node],
     bus: Optional[IntraProcessBus] = None,
@@ -120,8 +141,9 @@ def spin_nodes(
 
     Each pass: run due deadline work (:class:`DeadlineNode`), run queued intra-process deliveries
     for a bounded slice, then let the executor take one DDS event, waiting at most until the next
-    deadline. ``EventsExecutor.spin()`` without a timeout hangs in the PyPI wheels (100 % CPU, no
-    callbacks), so it spins in bounded slices.
+    deadline (or, in a composed lockstep loop, every ready event: :func:`spin_ready`).
+    ``EventsExecutor.spin()`` without a timeout hangs in the PyPI wheels (100 % CPU, no callbacks),
+    so it spins in bounded slices.
     """
     from rclpy.experimental import EventsExecutor
 
@@ -134,27 +156,23 @@ def spin_nodes(
     try:
         context = nodes[0].context if nodes else None
         while (context.ok() if context else rclpy.ok()) and not (until and until()):
-            timeout_s = 0.1
-            for node in timed:
-                deadline = node.next_deadline_ns()  # type: ignore[attr-defined]
-                if deadline is None:
-                    continue
-                remaining_ns = deadline - time.monotonic_ns()
-                if remaining_ns > EARLY_WAKE_NS:
-                    timeout_s = min(timeout_s, (remaining_ns - EARLY_WAKE_NS) / 1e9)
-                    continue
-                # the last few tens of us: poll the clock (the executor's wait overshoots)
-                while time.monotonic_ns() < deadline:
-                    pass
-                node.on_deadline(time.monotonic_ns())  # type: ignore[attr-defined]
-                timeout_s = 0.0
+            next_deadline = _serve_deadlines(timed)
+            drained = bus is not None and bus.pending()
+            if drained:
+                bus.drain()  # type: ignore[union-attr]
+            if drained and next_deadline is None:
+                spin_ready(executor)  # a composed lockstep loop: every DDS event that is ready
+                continue
             if bus is not None and bus.pending():
-                bus.drain()
-                timeout_s = 0.0
-            if timeout_s > 0.0:
-                executor.spin_once(timeout_sec=timeout_s)
+                timeout_s = 0.0  # the drain's time slice ran out: come back at once
+            elif next_deadline is None:
+                timeout_s = 0.1
             else:
-                spin_ready(executor)
+                timeout_s = max(0.0, (next_deadline - time.monotonic_ns() - EARLY_WAKE_NS) / 1e9)
+            # one event per call while deadlines run: a slow callback (taking a 1000-sample
+            # reference chunk costs ~37 ms of message conversion) delays one tick, not every
+            # queued callback at once
+            executor.spin_once(timeout_sec=timeout_s)
     finally:
         for node in nodes:
             executor.remove_node(node)

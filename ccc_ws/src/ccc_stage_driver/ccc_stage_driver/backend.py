@@ -14,14 +14,34 @@ ROS-free.
 from __future__ import annotations
 
 import importlib
-from typing import Optional, Protocol
+from typing import Any, Mapping, Optional, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 
+class BackendUnavailable(RuntimeError):
+    """The backend cannot be opened; the message says in one line what is missing and the fix."""
+
+
+class BackendFault(RuntimeError):
+    """The backend failed while running (a device error, a lost connection): one line."""
+
+
 class StageBackend(Protocol):
-    """What the driver needs from a stage: two calls per control period."""
+    """What the driver needs from a stage (the lifecycle calls and two calls per period)."""
+
+    #: True when the backend's sample clock paces the loop (``wait_for_sample_clock``), False
+    #: when the driver's own deadlines do.
+    hardware_timed: bool
+
+    def connect(self) -> None:
+        """Acquire the device and start its clocks (lifecycle configure); BackendUnavailable."""
+        ...
+
+    def wait_for_sample_clock(self) -> bool:
+        """Block until the next sample clock (hardware-timed backends); True if it was late."""
+        ...
 
     def sample(self) -> NDArray[np.float64]:
         """Measured (x, y) position in m at this sampling instant."""
@@ -35,27 +55,35 @@ class StageBackend(Protocol):
         """The noise-free position (m) where the backend knows it (simulation), else None."""
         ...
 
+    def close(self, safe_volts: NDArray[np.float64]) -> Optional[str]:
+        """Write ``safe_volts`` last and release the device; never raises (a problem: returned)."""
+        ...
 
-#: Backend name -> "module:class". Imported only when chosen, so a hardware install needs no
-#: simulator libraries and the simulator needs no vendor driver.
-BACKEND_CLASSES = {"sim": "ccc_stage_driver.sim_backend:SimBackend"}
+
+#: Backend name -> "module:factory", each ``factory(control_rate_hz, parameters,
+#: initial_command)`` with the driver's parameter values. Imported only when chosen, so a hardware
+#: install needs no simulator libraries and the simulator needs no vendor driver.
+BACKEND_CLASSES = {
+    "sim": "ccc_stage_driver.sim_backend:create",
+    "nidaqmx": "ccc_stage_driver.nidaqmx_backend:create",
+}
 BACKENDS = tuple(BACKEND_CLASSES)
 
 
 def make_backend(
     name: str,
     control_rate_hz: float,
-    model_file: str,
-    seed: int,
+    parameters: Mapping[str, Any],
     initial_command: NDArray[np.float64],
 ) -> StageBackend:
-    if name in BACKEND_CLASSES:
-        module, cls = BACKEND_CLASSES[name].split(":")
-        backend: StageBackend = getattr(importlib.import_module(module), cls)(
-            control_rate_hz, model_file, seed, initial_command
-        )
-        return backend
-    raise ValueError(
-        f"backend '{name}' is not available; use one of {', '.join(BACKENDS)} "
-        "(hardware backends plug in behind the same sample()/write() boundary)"
-    )
+    if name not in BACKEND_CLASSES:
+        raise ValueError(f"backend '{name}' is not available; use one of {', '.join(BACKENDS)}")
+    module, factory = BACKEND_CLASSES[name].split(":")
+    try:
+        create = getattr(importlib.import_module(module), factory)
+    except ImportError as exc:
+        raise BackendUnavailable(
+            f"backend '{name}' cannot be loaded ({exc}); install what it needs (README)"
+        ) from None
+    backend: StageBackend = create(control_rate_hz, parameters, initial_command)
+    return backend

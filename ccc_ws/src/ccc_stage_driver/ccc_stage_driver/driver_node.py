@@ -1,9 +1,21 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-``stage_driver``: the stage sampler, command guard and diagnostics as a ROS 2 node.
+``stage_driver``: the stage sampler, command guard and diagnostics as a managed ROS 2 node.
 
 It samples the stage at a fixed rate, publishes ``/stage/position``, applies ``/stage/command``
-through the safety guard and reports on ``/diagnostics`` (docs/interfaces.md).
+through the safety guard and reports on ``/diagnostics`` (docs/interfaces.md, docs/hardware.md).
+
+Lifecycle (``ros2 lifecycle get/set /stage_driver``; ``initial_state`` is where it takes itself
+at start-up, ``active`` by default):
+- configure: open the backend (one line and no traceback when it cannot: what is missing and how
+  to fix it) and check that the sensors read plausibly; the output is the safe value;
+- activate: start sampling; the output follows the commands from the present value, slew-limited;
+- deactivate: ramp to the safe value at ``ramp_rate`` and stop sampling;
+- cleanup: release the device; shutdown, SIGINT, SIGTERM: ramp to and write the safe value, then
+  release; an error: the safe value, the device released.
+Faults (soft position limits, an implausible sensor, a backend error, ``~/stop``, a second
+commander or a second driver) latch: safe output, every command refused, ERROR on /diagnostics at
+once; ``~/reset`` clears them once the cause is gone.
 
 Modes (``mode``, read-only):
 - ``realtime``: the driver samples on absolute deadlines ``t_0 + k / control_rate`` of the
@@ -33,25 +45,33 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
 
 from ccc_common import qos, topics
 from ccc_common.intra_process import create_publisher, create_subscription, IntraProcessBus
 from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_common.stamps import NS_PER_S
-from ccc_stage_driver.backend import make_backend
+from ccc_stage_driver.backend import BackendFault, BackendUnavailable, make_backend, StageBackend
 from ccc_stage_driver.parameters import (
     guard_config_from_parameters,
     GUARD_PARAMETERS,
     GUARD_TABLE,
     NODE_NAME,
+    sensor_limits_from_parameters,
     TABLE,
     validate_guard_parameters,
 )
-from ccc_stage_driver.safety import CommandGuard, GuardState
+from ccc_stage_driver.safety import CommandGuard, GuardState, SensorMonitor
+
+
+#: How often the graph is searched for a second commander or a second driver.
+GRAPH_CHECK_PERIOD_S = 0.2
+#: A ramp to the safe value ends after this many samples whatever (10 V at 1e-3 V/s would not).
+MAX_RAMP_SAMPLES = 20000
 
 
 def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
@@ -62,7 +82,7 @@ def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
     return msg
 
 
-class StageDriver(Node):
+class StageDriver(LifecycleNode):
     """The ``stage_driver`` node: samples, guards and reports (see the module docstring)."""
 
     def __init__(
@@ -79,6 +99,7 @@ class StageDriver(Node):
         self.retransmit_period = declared["retransmit_period"]
         self.wait_for_subscribers = declared["wait_for_subscribers"]
         self.start_delay = declared["start_delay"]
+        self._declared = declared
         self.clock_period_ns = round(declared["clock_period"] * NS_PER_S)
         self.max_catch_up_ns = round(declared["max_catch_up"] * NS_PER_S)
         guard_values = parameter_values(self, GUARD_PARAMETERS)
@@ -87,17 +108,15 @@ class StageDriver(Node):
             raise ValueError(f"invalid stage_driver parameters: {reason}")
         config = guard_config_from_parameters(guard_values)
         self.guard = CommandGuard(config, output=np.asarray(config.safe_value))
+        self.monitor = SensorMonitor(sensor_limits_from_parameters(guard_values))
         install_validated_parameters(
             self, GUARD_TABLE, validate_guard_parameters, self._apply_guard
         )
-        self.backend = make_backend(
-            self.backend_name,
-            self.control_rate,
-            declared["model_file"],
-            declared["seed"],
-            self.guard.output,
-        )
-        self.backend.write(self.guard.output)
+        self.backend: Optional[StageBackend] = None
+        self.active = False
+        self._configure_problem: Optional[str] = None
+        self._last_refusal_log = 0.0
+        self._configure_reading: Optional[np.ndarray] = None
 
         self.period_ns = NS_PER_S / self.control_rate
         self.k = 0
@@ -112,6 +131,8 @@ class StageDriver(Node):
             "late_commands": 0,
             "skipped_ticks": 0,
             "unmatched_commands": 0,
+            "foreign_frame_commands": 0,
+            "late_sample_clocks": 0,
         }
         self.tick_lateness_ns: deque[int] = deque(maxlen=5000)
         self._next_clock_ns = 0
@@ -142,16 +163,175 @@ class StageDriver(Node):
         self._diagnostics_period_s = 1.0
         self._samples_at_last_diagnostics = (time.monotonic(), 0)
         self.create_timer(self._diagnostics_period_s, self._publish_diagnostics, clock=self._wall)
+        self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_one_commander, clock=self._wall)
+        self.create_service(Trigger, "~/stop", self._on_stop)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self._go_to_initial_state(declared["initial_state"])
+
+    # lifecycle ----------------------------------------------------------------------------------
+    def _go_to_initial_state(self, initial_state: str) -> None:
+        """Configure (and activate) at start-up; a backend that cannot open ends the process."""
+        if initial_state == "unconfigured":
+            return
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise ValueError(self._configure_problem or "configure failed")
+        if initial_state == "active":
+            self.trigger_activate()
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._configure_problem = None
+        try:
+            backend = make_backend(
+                self.backend_name, self.control_rate, self._declared, self.guard.output
+            )
+            backend.connect()
+            backend.write(self.guard.output)
+            first = backend.sample()
+        except (BackendUnavailable, BackendFault, ValueError) as exc:
+            self._configure_problem = f"cannot configure the {self.backend_name} backend: {exc}"
+            self.get_logger().error(self._configure_problem)
+            return TransitionCallbackReturn.FAILURE
+        problem = self.monitor.check(first, self.guard.output, self.period_ns / NS_PER_S)
+        if problem:
+            backend.close(np.asarray(self.guard.config.safe_value, float))
+            self._configure_problem = f"the sensors do not read plausibly: {problem}"
+            self.get_logger().error(self._configure_problem)
+            return TransitionCallbackReturn.FAILURE
+        self.monitor.reset()
+        self.backend = backend
+        # the simulated stage does not move between samples: this reading is its sample 0 (a
+        # second read would advance it a period); a hardware-timed one waits for its clock
+        self._configure_reading = None if backend.hardware_timed else first
+        self.get_logger().info(
+            f"configured: {self.backend_name} backend, sensors read ({first[0]:.4g}, "
+            f"{first[1]:.4g}) m, output {self.guard.output.tolist()} V"
+        )
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # the realtime schedule and the stamps start now
+        self._anchor_k = self._next_k
+        self._anchor_mono_ns = time.monotonic_ns() + round(self.period_ns)
+        self._first_stamp_ns = (
+            self.get_clock().now().nanoseconds + round(self.period_ns)
+            - self._stage_time_ns(self._next_k)
+        )
+        self.active = True
+        self._publish_diagnostics()
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._ramp_to_safe()
+        self._publish_diagnostics()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._ramp_to_safe()
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self.guard.trip("lifecycle error")
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def destroy_node(self) -> None:
+        """SIGINT, SIGTERM or the end of a run: ramp to and write the safe value, then release."""
+        self.active = False
+        self._ramp_to_safe()
+        self._release()
+        super().destroy_node()
+
+    def _ramp_to_safe(self) -> None:
+        """Ramp the output to the safe value at ``ramp_rate``, one sample per period."""
+        backend = self.backend
+        if backend is None:
+            return
+        dt = self.period_ns / NS_PER_S
+        safe = np.asarray(self.guard.config.safe_value, float)
+        steps = 0
+        try:
+            while not self.guard.at_safe_value() and steps < MAX_RAMP_SAMPLES:
+                self.guard.output = self.guard._ramp_toward(safe, self.guard.config.ramp_rate * dt)
+                backend.write(self.guard.output)
+                if backend.hardware_timed:
+                    backend.wait_for_sample_clock()
+                elif self.mode == "realtime":
+                    time.sleep(dt)
+                backend.sample()
+                steps += 1
+        except BackendFault as exc:
+            self.get_logger().error(f"ramp to the safe value interrupted: {exc}")
+
+    def _release(self) -> None:
+        backend, self.backend = self.backend, None
+        if backend is None:
+            return
+        problem = backend.close(np.asarray(self.guard.config.safe_value, float))
+        message = (
+            f"released the {self.backend_name} backend, last output "
+            f"{self.guard.config.safe_value} V" + (f" ({problem})" if problem else "")
+        )
+        if self.context.ok():
+            self.get_logger().info(message)
+        else:  # after SIGINT/SIGTERM the logger can no longer publish to /rosout
+            print(f"[{NODE_NAME}] {message}", file=sys.stderr, flush=True)
+
+    # faults -------------------------------------------------------------------------------------
+    def _fault(self, reason: str) -> None:
+        if self.guard.trip(reason):
+            self.get_logger().error(f"FAULT: {reason}; output ramping to the safe value, latched")
+            self._publish_diagnostics()
+
+    def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._fault("emergency stop (~/stop)")
+        response.success, response.message = True, "stopped: output ramping to the safe value"
+        return response
+
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        problem = self.guard.reset()
+        self.monitor.reset()
+        response.success = problem is None
+        response.message = problem or "fault cleared: following commands from the present output"
+        self._publish_diagnostics()
+        return response
+
+    def _check_one_commander(self) -> None:
+        """A second publisher of commands, or a second driver of positions, is a fault."""
+        for relative, role in ((topics.COMMAND, "commander"), (topics.POSITION, "stage driver")):
+            topic = self.resolve_topic_name(relative)
+            publishers = self.get_publishers_info_by_topic(topic)
+            ours = self.get_fully_qualified_name()
+            names = sorted(
+                {f"{p.node_namespace.rstrip('/')}/{p.node_name}" for p in publishers}
+            )
+            others = [n for n in names if n != ours]
+            if relative == topics.COMMAND and len(publishers) > 1:
+                self._fault(f"{len(publishers)} publishers on {topic} ({', '.join(names)}): "
+                            f"one {role} only")
+            elif relative == topics.POSITION and others:
+                self._fault(f"a second {role} publishes {topic} ({', '.join(others)})")
 
     # helpers ------------------------------------------------------------------------------------
     def _apply_guard(self, values: Mapping[str, Any]) -> None:
         self.guard.config = guard_config_from_parameters(values)
+        self.monitor.limits = sensor_limits_from_parameters(values)
 
     def _stage_time_ns(self, k: int) -> int:
         return round(k * self.period_ns)
 
     def _sample_and_publish(self, stamp_ns: Optional[int] = None) -> None:
         """Take sample k (the backend advances over the period just ended) and publish it."""
+        backend = self.backend
+        if backend is None or not self.active:
+            return
         if self.duration and self._stage_time_ns(self.k) > self.duration * NS_PER_S + 1:
             if not self.finished:
                 self.finished = True
@@ -160,7 +340,19 @@ class StageDriver(Node):
                 )
             return
         stamp_ns = self._stage_time_ns(self.k) if stamp_ns is None else stamp_ns
-        measured = self.backend.sample()
+        try:
+            if self._configure_reading is not None:
+                measured, self._configure_reading = self._configure_reading, None
+            else:
+                if backend.hardware_timed and backend.wait_for_sample_clock():
+                    self.counts["late_sample_clocks"] += 1
+                measured = backend.sample()
+        except BackendFault as exc:
+            self._fault(f"{self.backend_name} backend: {exc}")
+            return
+        problem = self.monitor.check(measured, self.guard.output, self.period_ns / NS_PER_S)
+        if problem:
+            self._fault(problem)
         self.sample_stamps[self.k] = stamp_ns
         self.sample_stamps.pop(self.k - 64, None)
         self._published_at.pop(self.k - 64, None)
@@ -176,7 +368,7 @@ class StageDriver(Node):
             self._clock_pub.publish(ClockMsg(clock=stamp))
             self._next_clock_ns = stamp_ns + self.clock_period_ns
         if self._true_pub.get_subscription_count():
-            true_position = self.backend.true_position()
+            true_position = backend.true_position()
             if true_position is not None:
                 self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
 
@@ -188,7 +380,10 @@ class StageDriver(Node):
 
     # commands -----------------------------------------------------------------------------------
     def _on_command(self, msg: Vector3Stamped) -> None:
-        k = self._matching_sample(Time.from_msg(msg.header.stamp).nanoseconds)
+        if msg.header.frame_id != self.frame_id:
+            self.counts["foreign_frame_commands"] += 1
+            return  # for another stage: a mis-wired controller, not ours to apply
+        k = self._matching_sample(msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
         if k is None or k <= self.answered_k:
             if k is None:
                 self.counts["unmatched_commands"] += 1
@@ -202,18 +397,23 @@ class StageDriver(Node):
             else self.get_clock().now().nanoseconds
         ) / NS_PER_S
         reason = self.guard.offer((msg.vector.x, msg.vector.y), now_s)
-        if reason:
+        if reason and time.monotonic() - self._last_refusal_log > 1.0:
+            # throttled here: rclpy's own throttle inspects the caller's frame on every call
+            # (~70 us), which a fault that refuses every sample would pay each period
+            self._last_refusal_log = time.monotonic()
             self.get_logger().error(
-                f"refused command for sample {k}: {reason}; holding the last output",
-                throttle_duration_sec=1.0,
+                f"refused command for sample {k}: {reason}; holding the last output "
+                f"({self.guard.refused} refused so far)"
             )
-        if self.mode == "lockstep" and k == self.k and not self.finished:
+        if self.mode == "lockstep" and k == self.k and not self.finished and self.backend:
             self.backend.write(self.guard.update(now_s, 1.0 / self.control_rate))
             self.k += 1
             self._sample_and_publish()
 
     def _lockstep_watch(self) -> None:
         """Start once the subscribers are there, then re-send a sample whose answer is overdue."""
+        if not self.active:
+            return
         if not self.counts["samples"]:
             if self._position_pub.get_subscription_count() < self.wait_for_subscribers:
                 return
@@ -230,7 +430,7 @@ class StageDriver(Node):
     # real time ----------------------------------------------------------------------------------
     def next_deadline_ns(self) -> Optional[int]:
         """Monotonic time the next realtime sample is due (None in lockstep or when finished)."""
-        if self.mode != "realtime" or self.finished:
+        if self.mode != "realtime" or self.finished or not self.active:
             return None
         return self._anchor_mono_ns + round((self._next_k - self._anchor_k) * self.period_ns)
 
@@ -259,7 +459,11 @@ class StageDriver(Node):
         self._sample_and_publish(self._first_stamp_ns + self._stage_time_ns(self.k))
         # safety runs on the wall clock: a stale controller is stale in real time
         now_s = self.get_clock().now().nanoseconds / NS_PER_S
-        self.backend.write(self.guard.update(now_s, self.period_ns / NS_PER_S))
+        if self.backend is not None:
+            try:
+                self.backend.write(self.guard.update(now_s, self.period_ns / NS_PER_S))
+            except BackendFault as exc:
+                self._fault(f"{self.backend_name} backend: {exc}")
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -268,7 +472,13 @@ class StageDriver(Node):
             name=f"{self.get_fully_qualified_name()}: stage",
             hardware_id=f"{self.backend_name} backend",
         )
-        if self.guard.state is GuardState.STALE:
+        if self.guard.state is GuardState.FAULT:
+            status.level, status.message = (
+                DiagnosticStatus.ERROR,
+                f"FAULT (latched, output to the safe value): {self.guard.fault_reason}; "
+                "~/reset once it is cleared",
+            )
+        elif self.guard.state is GuardState.STALE:
             status.level, status.message = (
                 DiagnosticStatus.ERROR,
                 (
@@ -292,6 +502,12 @@ class StageDriver(Node):
                 DiagnosticStatus.WARN,
                 f"lockstep: waiting for the command of sample {self.k}",
             )
+        elif not self.active:
+            status.level, status.message = (
+                DiagnosticStatus.OK,
+                f"{self._state_machine.current_state[1]}: not sampling, output at "
+                f"{self.guard.output.tolist()} V",
+            )
         else:
             status.level, status.message = (
                 DiagnosticStatus.OK,
@@ -307,6 +523,9 @@ class StageDriver(Node):
             refused_commands=self.guard.refused,
             mode=self.mode,
             state=self.guard.state.value,
+            lifecycle=self._state_machine.current_state[1],
+            faults=self.guard.faults,
+            fault=self.guard.fault_reason or "",
             stale_events=self.guard.stale_events,
             late_fraction=self.counts["late_commands"] / samples if samples else 0.0,
             stage_time=self._stage_time_ns(self.k) / NS_PER_S,

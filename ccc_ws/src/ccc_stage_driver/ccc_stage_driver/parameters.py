@@ -16,11 +16,12 @@ from typing import Any, Mapping, Optional
 from ccc_common.amplifier import AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V
 from ccc_common.parameter_table import names, ParameterSpec, ParameterTable, per_axis
 from ccc_stage_driver.backend import BACKENDS
-from ccc_stage_driver.safety import GuardConfig, validate_guard_config
+from ccc_stage_driver.safety import GuardConfig, SensorLimits, validate_guard_config
 
 NODE_NAME = "stage_driver"
 MODES = ("realtime", "lockstep")
 _GUARD = GuardConfig()
+_LIMITS = SensorLimits()
 _VOLTS = {"unit": "V", "low": AMPLIFIER_INPUT_MIN_V, "high": AMPLIFIER_INPUT_MAX_V}
 
 GUARD_TABLE: ParameterTable = (
@@ -51,11 +52,69 @@ GUARD_TABLE: ParameterTable = (
         low=1e-3,
         high=1e6,
     ),
+    ParameterSpec(
+        "slew_rate",
+        _GUARD.slew_rate,
+        "fastest change of the amplifier input, whatever is commanded (the paper's runs need "
+        "3.2 V/s)",
+        unit="V/s",
+        low=1e-3,
+        high=1e7,
+    ),
+    *per_axis(
+        "position_min",
+        _LIMITS.position_min[0],
+        "soft position limit: a reading below it is a fault (safe output, latched)",
+        unit="m",
+        low=-1.0,
+        high=1.0,
+    ),
+    *per_axis(
+        "position_max",
+        _LIMITS.position_max[0],
+        "soft position limit: a reading above it is a fault (safe output, latched)",
+        unit="m",
+        low=-1.0,
+        high=1.0,
+    ),
+    ParameterSpec(
+        "max_speed",
+        _LIMITS.max_speed,
+        "a reading that moved faster than this since the last sample is a sensor fault",
+        unit="m/s",
+        low=1e-6,
+        high=100.0,
+    ),
+    ParameterSpec(
+        "stuck_samples",
+        _LIMITS.stuck_samples,
+        "a reading unchanged for this many samples while its output moved is a sensor fault",
+        low=2,
+        high=1000000,
+    ),
+    ParameterSpec(
+        "stuck_output_change",
+        _LIMITS.stuck_output_change,
+        "how far the output must move during stuck_samples for an unchanged reading to count",
+        unit="V",
+        low=0.0,
+        high=20.0,
+    ),
 )
 GUARD_PARAMETERS = tuple(names(GUARD_TABLE))
 
+INITIAL_STATES = ("active", "inactive", "unconfigured")
+
 TABLE: ParameterTable = (
     ParameterSpec("backend", "sim", "stage I/O backend", choices=BACKENDS, read_only=True),
+    ParameterSpec(
+        "initial_state",
+        "active",
+        "lifecycle state the driver takes itself to at start-up; ros2 lifecycle set moves it "
+        "from there",
+        choices=INITIAL_STATES,
+        read_only=True,
+    ),
     ParameterSpec(
         "mode",
         "realtime",
@@ -157,6 +216,17 @@ def guard_config_from_parameters(values: Mapping[str, Any]) -> GuardConfig:
         timeout=float(values["command_timeout"]),
         safe_value=(float(values["safe_value_x"]), float(values["safe_value_y"])),
         ramp_rate=float(values["ramp_rate"]),
+        slew_rate=float(values["slew_rate"]),
+    )
+
+
+def sensor_limits_from_parameters(values: Mapping[str, Any]) -> SensorLimits:
+    return SensorLimits(
+        position_min=(float(values["position_min_x"]), float(values["position_min_y"])),
+        position_max=(float(values["position_max_x"]), float(values["position_max_y"])),
+        max_speed=float(values["max_speed"]),
+        stuck_samples=int(values["stuck_samples"]),
+        stuck_output_change=float(values["stuck_output_change"]),
     )
 
 
@@ -173,6 +243,10 @@ def validate_guard_parameters(values: Mapping[str, Any]) -> Optional[str]:
     bad = [name for name, value in numbers.items() if not math.isfinite(value)]
     if bad:
         return f"{', '.join(bad)} must be finite"
+    for axis in "xy":
+        low, high = numbers[f"position_min_{axis}"], numbers[f"position_max_{axis}"]
+        if not low < high:
+            return f"position_min_{axis}={low} m must be below position_max_{axis}={high} m"
     try:
         return validate_guard_config(guard_config_from_parameters(values))
     except ValueError as exc:

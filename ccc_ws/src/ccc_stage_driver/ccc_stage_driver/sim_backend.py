@@ -8,7 +8,7 @@ The ccc_sim piezo stage, in-process.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import Any, Mapping, Optional
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,6 +18,8 @@ from ccc_sim.model import default_stage_yaml, PiezoStage, StageParams
 
 class SimBackend:
     """The ccc_sim piezo stage, one control period per ``sample()``."""
+
+    hardware_timed = False
 
     def __init__(
         self,
@@ -42,8 +44,32 @@ class SimBackend:
         self._first = False
         return np.asarray(self.stage.measure()).reshape(2)
 
+    def connect(self) -> None:
+        """Nothing to acquire: the model is in this process."""
+
+    def wait_for_sample_clock(self) -> bool:
+        return False  # the driver's deadlines are the clock
+
     def write(self, volts: NDArray[np.float64]) -> None:
         self._held = np.asarray(volts, float).reshape(2).copy()
 
+    @property
+    def last_written(self) -> NDArray[np.float64]:
+        """The amplifier input held now (V): what a test of the safe shutdown reads."""
+        return self._held.copy()
+
+    def close(self, safe_volts: NDArray[np.float64]) -> Optional[str]:
+        self.write(safe_volts)
+        return None
+
     def true_position(self) -> NDArray[np.float64]:
         return np.asarray(self.stage.true_position).reshape(2)
+
+
+def create(
+    control_rate_hz: float, parameters: Mapping[str, Any], initial_command: NDArray[np.float64]
+) -> SimBackend:
+    """The driver's factory (:data:`ccc_stage_driver.backend.BACKEND_CLASSES`)."""
+    return SimBackend(
+        control_rate_hz, str(parameters["model_file"]), int(parameters["seed"]), initial_command
+    )

@@ -4,6 +4,7 @@ stage_driver:
   ros__parameters:
     # structural (read-only)
     backend: sim                # the ccc_sim piezo stage, in-process
+    initial_state: active       # lifecycle: active | inactive | unconfigured at start-up
     mode: realtime              # realtime | lockstep (owns /clock)
     control_rate: 1000.0        # Hz; see docs/performance.md for why 1 kHz
     model_file: ""              # empty: ccc_sim's config/stage.yaml
@@ -25,3 +26,12 @@ stage_driver:
     safe_value_x: 0.0           # V
     safe_value_y: 0.0           # V
     ramp_rate: 20.0             # V/s
+    slew_rate: 100.0            # V/s, fastest change of the amplifier input
+    # sensor plausibility and soft limits (writable): outside them the driver faults to safe
+    position_min_x: -1.0e-06    # m
+    position_min_y: -1.0e-06    # m
+    position_max_x: 5.1e-05     # m
+    position_max_y: 5.1e-05     # m
+    max_speed: 0.02             # m/s, a faster reading is a sensor glitch
+    stuck_samples: 200          # unchanged readings while the output moves -> stuck sensor
+    stuck_output_change: 0.5    # V the output must move for that

@@ -6,12 +6,19 @@ import math
 import numpy as np
 import pytest
 
-from ccc_stage_driver.safety import CommandGuard, GuardConfig, GuardState
+from ccc_stage_driver.safety import (
+    CommandGuard,
+    GuardConfig,
+    GuardState,
+    SensorLimits,
+    SensorMonitor,
+)
 
 DT = 1e-3
 
 
 def guard(**kw) -> CommandGuard:
+    kw.setdefault("slew_rate", 1e6)  # these tests are about refusal, clamping and ramps
     return CommandGuard(GuardConfig(**kw))
 
 
@@ -68,3 +75,74 @@ def test_stale_commands_ramp_to_the_safe_value_at_the_ramp_rate_then_recover_wit
 def test_invalid_guard_settings_are_rejected(kw, fragment):
     with pytest.raises(ValueError, match=fragment):
         GuardConfig(**kw)
+
+
+def test_the_slew_limit_bounds_every_change_and_passes_slower_commands_bit_for_bit():
+    g = CommandGuard(GuardConfig(slew_rate=100.0))
+    outputs = []
+    for k in range(30):
+        g.offer((2.0, 0.0031415), k * DT)
+        outputs.append(g.update(k * DT, DT))
+    outputs = np.array(outputs)
+    np.testing.assert_allclose(outputs[:5, 0], [0.1, 0.2, 0.3, 0.4, 0.5])
+    assert np.max(np.abs(np.diff(outputs[:, 0]))) <= 0.1 + 1e-12
+    assert outputs[-1, 0] == 2.0 and outputs[0, 1] == 0.0031415  # in reach: exactly as sent
+
+
+def test_a_fault_latches_ramps_to_safe_refuses_commands_and_reset_resumes_without_a_step():
+    g = guard(ramp_rate=20.0, safe_value=(0.0, 0.0))
+    g.offer((3.0, 1.0), 0.0)
+    g.update(0.0, DT)
+    assert g.trip("position x out of the soft limits") and not g.trip("second reason")
+    assert g.state is GuardState.FAULT and g.fault_reason == "position x out of the soft limits"
+    outputs = [g.update(k * DT, DT) for k in range(1, 200)]
+    assert np.max(np.abs(np.diff(outputs, axis=0))) <= 20.0 * DT + 1e-12
+    assert g.at_safe_value()
+    reason = g.offer((3.0, 1.0), 0.2)
+    assert reason and "latched fault" in reason and "~/reset" in reason
+    assert g.reset() is None and g.state is GuardState.RECOVERING
+    assert g.reset() == "no fault is latched"
+    resumed = []
+    for k in range(100):
+        g.offer((1.0, 0.5), 0.3 + k * DT)
+        resumed.append(g.update(0.3 + k * DT, DT))
+    assert np.max(np.abs(np.diff(resumed, axis=0))) <= 20.0 * DT + 1e-12
+    assert g.state is GuardState.OK
+
+
+def monitor(**kw) -> SensorMonitor:
+    return SensorMonitor(SensorLimits(**kw))
+
+
+def test_the_sensor_monitor_passes_a_moving_noisy_stage():
+    m = monitor()
+    rng = np.random.default_rng(0)
+    for k in range(2000):
+        xy = 25e-6 + 10e-6 * np.sin(2 * np.pi * k * DT) + rng.normal(0, 1e-9, 2)
+        assert m.check(xy, (2.5, 2.5), DT) is None
+
+
+@pytest.mark.parametrize(
+    "readings, fragment",
+    [
+        ([(math.nan, 1e-6)], "not finite"),
+        ([(60e-6, 1e-6)], "soft limits"),
+        ([(1e-6, -5e-6)], "soft limits"),
+        ([(1e-6, 1e-6), (40e-6, 1e-6)], "faster than the stage"),
+    ],
+)
+def test_the_sensor_monitor_names_what_is_implausible(readings, fragment):
+    m = monitor()
+    results = [m.check(r, (1.0, 1.0), DT) for r in readings]
+    assert results[-1] and fragment in results[-1]
+    assert all(r is None for r in results[:-1])
+
+
+def test_a_stuck_sensor_is_a_fault_only_while_the_output_moves():
+    m = monitor(stuck_samples=50, stuck_output_change=0.5)
+    for k in range(500):  # at rest, commands constant: identical readings are fine
+        assert m.check((1e-6, 1e-6), (0.0, 0.0), DT) is None
+    m.reset()
+    results = [m.check((1e-6, 2e-6 + k * 1e-9), (0.02 * k, 0.0), DT) for k in range(60)]
+    stuck = [r for r in results if r]
+    assert stuck and "sensor x stuck" in stuck[0] and results.index(stuck[0]) == 50

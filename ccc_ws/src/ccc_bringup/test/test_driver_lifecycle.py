@@ -1,0 +1,183 @@
+# SPDX-License-Identifier: Apache-2.0
+"""
+The managed stage driver and its safety functions, through the interfaces ``ros2`` uses.
+
+``ros2 lifecycle get/set`` call ``~/get_state`` and ``~/change_state``; ``ros2 service call`` the
+``~/stop`` and ``~/reset`` triggers; ``ros2 param set`` the parameter services. The driver runs
+alone in real time as its own process; this process answers its samples (a stand-in controller).
+"""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+import numpy as np
+import pytest
+from std_srvs.srv import Trigger
+
+from ccc_bringup.suite import SUITE
+from ccc_bringup.testing import (
+    driver_output as out,
+    DriverResponder as Responder,
+    GraphClient,
+    private_ros_env,
+    start_suite,
+    stop_all,
+    wait_until,
+)
+
+pytestmark = pytest.mark.ros
+DRIVER = [spec for spec in SUITE if spec.executable == "stage_driver"]
+
+
+@pytest.fixture
+def inactive_driver():
+    env = private_ros_env()
+    client = GraphClient(env)
+    responder = Responder(client)
+    processes = start_suite(
+        env=env,
+        echo=False,
+        specs=DRIVER,
+        overrides={"stage_driver": {"initial_state": "inactive", "command_timeout": 1.0}},
+    )
+    yield client, responder
+    stop_all(processes)
+    client.close()
+
+
+def lifecycle_state(client: GraphClient) -> str:
+    return client.call(GetState, "/stage_driver/get_state", GetState.Request()).current_state.label
+
+
+def change_state(client: GraphClient, transition: int) -> bool:
+    request = ChangeState.Request(transition=Transition(id=transition))
+    return client.call(ChangeState, "/stage_driver/change_state", request).success
+
+
+def trigger(client: GraphClient, name: str) -> Trigger.Response:
+    return client.call(Trigger, f"/stage_driver/{name}", Trigger.Request())
+
+
+def test_lifecycle_transitions_start_and_stop_sampling_and_ramp_to_safe(inactive_driver):
+    client, responder = inactive_driver
+    wait_until(lambda: responder.latest(), 15.0, "the driver's /diagnostics")
+    assert lifecycle_state(client) == "inactive"
+    idle = responder.wait_for(lambda d: d["lifecycle"] == "inactive", 5.0, "inactive")
+    assert int(idle["samples"]) == 0 and out(idle) == (0.0, 0.0)
+
+    responder.command = (3.0, 2.0)
+    assert change_state(client, Transition.TRANSITION_ACTIVATE)
+    assert lifecycle_state(client) == "active"
+    active = responder.wait_for(lambda d: out(d) == (3.0, 2.0), 10.0, "commands applied")
+    assert active["level"] == DiagnosticStatus.OK and int(active["samples"]) > 0
+
+    assert change_state(client, Transition.TRANSITION_DEACTIVATE)  # ramps to safe, then stops
+    assert lifecycle_state(client) == "inactive"
+    stopped = responder.wait_for(lambda d: d["lifecycle"] == "inactive", 5.0, "inactive again")
+    assert out(stopped) == (0.0, 0.0)
+    samples = int(stopped["samples"])
+    again = responder.wait_for(lambda d: True, 3.0, "a later report")
+    assert int(again["samples"]) == samples, "an inactive driver must not sample"
+
+    assert change_state(client, Transition.TRANSITION_CLEANUP)
+    assert lifecycle_state(client) == "unconfigured"
+    assert change_state(client, Transition.TRANSITION_CONFIGURE)
+    assert change_state(client, Transition.TRANSITION_ACTIVATE)
+    responder.wait_for(lambda d: out(d) == (3.0, 2.0), 10.0, "commands after re-activation")
+
+
+def test_faults_latch_safe_output_and_reset_resumes(inactive_driver):
+    client, responder = inactive_driver
+    responder.command = (3.0, 2.0)
+    wait_until(lambda: responder.latest(), 15.0, "the driver's /diagnostics")
+    assert change_state(client, Transition.TRANSITION_ACTIVATE)
+    responder.wait_for(lambda d: out(d) == (3.0, 2.0), 10.0, "commands applied")
+
+    # emergency stop: ERROR at once, ramp to safe, latched until ~/reset
+    assert trigger(client, "stop").success
+    d = responder.wait_for(lambda d: d["level"] == DiagnosticStatus.ERROR, 2.0, "ERROR on ~/stop")
+    assert d["state"] == "fault" and "emergency stop" in d["fault"]
+    responder.wait_for(lambda d: out(d) == (0.0, 0.0), 5.0, "the safe value")
+    refused = int(responder.latest()["refused_commands"])
+    assert refused > 0, "commands during a fault are refused"
+    assert trigger(client, "reset").success
+    responder.wait_for(lambda d: out(d) == (3.0, 2.0), 10.0, "commands followed again")
+    assert not trigger(client, "reset").success  # nothing latched any more
+
+    # soft position limit: x at 3 V is about 15 um; a 10 um limit is a fault
+    accepted = client.set_parameters("stage_driver", {"position_max_x": 10e-6})
+    assert accepted[0].successful, accepted[0].reason
+    d = responder.wait_for(lambda d: d["state"] == "fault", 5.0, "the soft limit fault")
+    assert "outside the soft limits" in d["fault"] and d["level"] == DiagnosticStatus.ERROR
+    responder.wait_for(lambda d: out(d) == (0.0, 0.0), 5.0, "the safe value")
+    client.set_parameters("stage_driver", {"position_max_x": 51e-6})
+    assert trigger(client, "reset").success
+    responder.wait_for(lambda d: out(d) == (3.0, 2.0), 10.0, "commands followed after reset")
+    bad = client.set_parameters("stage_driver", {"position_min_x": 60e-6})
+    assert not bad[0].successful and "position_min_x" in bad[0].reason
+
+    # x past the sensor's 50 um full scale: its reading stops moving while the output moves
+    responder.command = (9.9, 2.0)
+    d = responder.wait_for(lambda d: d["state"] == "fault", 10.0, "the sensor fault")
+    assert "sensor x stuck" in d["fault"]
+
+
+def test_commands_for_another_frame_are_refused_and_a_second_commander_is_a_fault(
+    inactive_driver,
+):
+    client, responder = inactive_driver
+    responder.command = (2.0, 2.0)
+    wait_until(lambda: responder.latest(), 15.0, "the driver's /diagnostics")
+    assert change_state(client, Transition.TRANSITION_ACTIVATE)
+    responder.wait_for(lambda d: out(d) == (2.0, 2.0), 10.0, "commands applied")
+    responder.frame_id = "other_stage"
+    responder.command = (4.0, 4.0)
+    d = responder.wait_for(
+        lambda d: int(d["foreign_frame_commands"]) > 100, 5.0, "foreign frames counted"
+    )
+    assert out(d) == (2.0, 2.0)
+    responder.frame_id = None
+
+    from geometry_msgs.msg import Vector3Stamped
+
+    from ccc_common.qos import STREAM
+
+    second = client.node.create_publisher(Vector3Stamped, "/stage/command", STREAM)
+    d = responder.wait_for(lambda d: d["state"] == "fault", 5.0, "the second commander")
+    assert "2 publishers on /stage/command" in d["fault"]
+    assert d["level"] == DiagnosticStatus.ERROR
+    client.node.destroy_publisher(second)
+
+
+def test_shutdown_ramps_to_and_writes_the_safe_value_last():
+    """SIGINT ends in destroy_node: the output ramps at ramp_rate and the last write is safe."""
+    import rclpy
+
+    from ccc_bringup.container import compose
+
+    env = private_ros_env()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+    try:
+        nodes, _ = compose(
+            specs=DRIVER,
+            lockstep=True,
+            overrides={"stage_driver": {"wait_for_subscribers": 0, "start_delay": 0.0}},
+            context=context,
+        )
+        driver = nodes[0]
+        driver.guard.output = np.array([4.0, 3.0])  # where a run left it
+        backend = driver.backend
+        written = []
+        original = backend.write
+        backend.write = lambda volts: (written.append(np.array(volts)), original(volts))
+        driver.destroy_node()
+        assert driver.backend is None
+        np.testing.assert_array_equal(written[-1], [0.0, 0.0])
+        steps = np.abs(np.diff(np.array(written), axis=0))
+        assert len(written) >= 190 and steps.max() <= 20.0 * 1e-3 + 1e-12  # 4 V at 20 V/s
+        assert np.array_equal(backend.last_written, [0.0, 0.0])
+    finally:
+        rclpy.try_shutdown(context=context)
