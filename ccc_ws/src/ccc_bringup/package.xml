@@ -29,6 +29,7 @@
   <test_depend>nav_msgs</test_depend>
   <test_depend>trajectory_msgs</test_depend>
   <test_depend>lifecycle_msgs</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
   <test_depend>python3-numpy</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

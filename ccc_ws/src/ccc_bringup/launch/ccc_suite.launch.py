@@ -2,13 +2,16 @@
 """
 Launch the ccc suite: ``ros2 launch ccc_bringup ccc_suite.launch.py``.
 
-Arguments: ``lockstep:=true``, ``record:=out/bag``, ``namespace:=stage2``,
-``composition:=true``. Starts the nodes of ccc_bringup.suite.SUITE (the same list and parameter
-files ccc_bringup uses on pip-only machines), each as its own process, or with composition:=true
-all in one ``ccc_container`` process (one executor, intra-process delivery: docs/performance.md).
-With record:=DIR it also runs `ros2 bag record` (rosbag2, MCAP) on the ccc topics. With
-namespace:=NS every node (and the recorder) runs under /NS with /clock remapped to /NS/clock, so a
-second suite runs beside the first in one ROS domain.
+Arguments: ``lockstep:=true``, ``record:=out/bag``, ``namespace:=stage2``, ``composition:=true``,
+``driver_state:=inactive`` (the managed stage driver configured but not sampling, for
+``ros2 lifecycle set /stage_driver activate``; default active).
+
+Starts the nodes of ccc_bringup.suite.SUITE (the same list and parameter files ccc_bringup uses on
+pip-only machines), each as its own process, or with composition:=true all in one
+``ccc_container`` process (one executor, intra-process delivery: docs/performance.md). With
+record:=DIR it also runs `ros2 bag record` (rosbag2, MCAP) on the ccc topics. With namespace:=NS
+every node (and the recorder) runs under /NS with /clock remapped to /NS/clock, so a second suite
+runs beside the first in one ROS domain.
 """
 
 from launch import LaunchDescription
@@ -41,6 +44,8 @@ def _nodes(context):
         arguments = (["--lockstep"] if lockstep else []) + (
             ["--namespace", namespace] if namespace else []
         )
+        state = LaunchConfiguration("driver_state").perform(context)
+        arguments += ["--set", f"stage_driver:initial_state:={state}"]
         actions.append(
             Node(
                 package="ccc_bringup",
@@ -51,10 +56,13 @@ def _nodes(context):
             )
         )
         return actions
+    driver_state = LaunchConfiguration("driver_state").perform(context)
     for spec in SUITE:
         overrides = dict(spec.overrides)
         if lockstep:
             overrides.update(lockstep_overrides(spec))
+        if spec.executable == "stage_driver":
+            overrides["initial_state"] = driver_state
         # as a dict, not the file: launch_ros keys it by the node's full name, which rcl matches
         # under a namespace too (a file's `ccc_controller:` section matches only /ccc_controller)
         parameters = node_parameters(spec.params_path(), spec.executable)
@@ -87,6 +95,12 @@ def generate_launch_description():
                 "namespace",
                 default_value="",
                 description="run the suite under this namespace (e.g. stage2), beside another",
+            ),
+            DeclareLaunchArgument(
+                "driver_state",
+                default_value="active",
+                description="lifecycle state the stage driver takes itself to: active, "
+                "inactive (configured, not sampling) or unconfigured",
             ),
             DeclareLaunchArgument(
                 "composition",

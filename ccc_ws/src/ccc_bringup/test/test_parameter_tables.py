@@ -49,7 +49,11 @@ def test_shipped_file_matches_its_table(relative: str) -> None:
     assert file_problems(module.TABLE, values, module.NODE_NAME) == []
     missing = [name for name in names(module.TABLE) if name not in values]
     assert not missing, f"{relative} lacks {missing}: list every parameter of the table"
-    expected = defaults(module.TABLE)
+    # a string array's default is a tuple in the table and a list in YAML
+    expected = {
+        name: list(value) if isinstance(value, tuple) else value
+        for name, value in defaults(module.TABLE).items()
+    }
     differ = {
         name: (value, expected[name])
         for name, value in values.items()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from typing import Any, Mapping, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -44,7 +45,7 @@ from ccc_controller.parameters import (
     validate_controller_parameters,
 )
 from ccc_paths.reference import NS_PER_S, ReferenceBuffer, sample_count, sample_times_ns
-from ccc_paths.reference_codec import reference_from_message
+from ccc_paths.reference_codec import path_span_from_description, reference_from_message
 
 
 def vector_message(
@@ -95,7 +96,13 @@ class ControllerNode(Node):
             "rejected_samples": 0,
             "held_no_reference": 0,
             "out_of_order_samples": 0,
+            "refused_reference_chunks": 0,
+            "refused_path_descriptions": 0,
         }
+        self.position_limit = float(declared["position_limit"])
+        self.measurement_timeout = float(declared["measurement_timeout"])
+        self._last_sample_wall = 0.0
+        self._last_refusal_log = 0.0
 
         bus = intra_process
         self._command_pub = create_publisher(
@@ -149,25 +156,30 @@ class ControllerNode(Node):
     def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
         if not msg.points:
             return
-        self.reference.insert(
-            Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg)
-        )
+        try:
+            chunk = reference_from_message(msg)
+            self.reference.insert(Time.from_msg(msg.header.stamp).nanoseconds, chunk)
+        except (ValueError, OverflowError) as exc:
+            self.counts["refused_reference_chunks"] += 1
+            self.get_logger().error(
+                f"ignored a /ccc/reference chunk: {exc}; the controller keeps the reference it "
+                "has (check the trajectory publisher)"
+            )
+            return
         self._retry_pending()
 
     def _on_description(self, msg: String) -> None:
         try:
-            description = json.loads(msg.data)
-            t0_ns, rate = int(description["t0_ns"]), float(description["sample_rate"])
-            duration = sum(float(s["duration"]) for s in description["segments"])
-        except (ValueError, KeyError, TypeError) as exc:
+            t0_ns, rate, duration = path_span_from_description(msg.data)
+            end_ns = int(sample_times_ns(t0_ns, rate, sample_count(duration, rate))[-1])
+        except (ValueError, OverflowError, ArithmeticError, IndexError) as exc:
+            self.counts["refused_path_descriptions"] += 1
             self.get_logger().error(
-                f"ignoring malformed /ccc/path_description ({exc}); the path's end is unknown, "
-                "so the controller holds the last reference it received"
+                f"ignored /ccc/path_description: {exc}; the path's end is unknown, so the "
+                "controller holds the last reference it received"
             )
             return
-        self.reference.set_end(
-            t0_ns, int(sample_times_ns(t0_ns, rate, sample_count(duration, rate))[-1])
-        )
+        self.reference.set_end(t0_ns, end_ns)
         self._retry_pending()
 
     def _retry_pending(self) -> None:
@@ -177,6 +189,7 @@ class ControllerNode(Node):
 
     # the control step -------------------------------------------------------------------------
     def _on_position(self, msg: PointStamped) -> None:
+        self._last_sample_wall = time.monotonic()
         t_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         if self._last_answer is not None and self._last_answer[0] == t_ns:
             self._command_pub.publish(
@@ -187,12 +200,13 @@ class ControllerNode(Node):
             # an old sample arriving late (a second sender, a replayed bag): stepping the law on
             # it would integrate the past again
             self.counts["out_of_order_samples"] += 1
-            self.get_logger().warning(
-                f"ignored a sample stamped {t_ns / NS_PER_S:.6f} s, older than the last one "
-                f"answered ({self._last_answer[0] / NS_PER_S:.6f} s): is a second driver "
-                "publishing on stage/position?",
-                throttle_duration_sec=1.0,
-            )
+            if time.monotonic() - self._last_refusal_log > 1.0:
+                self._last_refusal_log = time.monotonic()
+                self.get_logger().warning(
+                    f"ignored a sample stamped {t_ns / NS_PER_S:.6f} s, older than the last one "
+                    f"answered ({self._last_answer[0] / NS_PER_S:.6f} s): is a second driver "
+                    "publishing on stage/position?"
+                )
             return
         ref = self.reference.lookup(t_ns)
         if ref is None:
@@ -203,17 +217,16 @@ class ControllerNode(Node):
             self._publish_command(msg, t_ns, self._hold_command)
             return
         measured = np.array([msg.point.x, msg.point.y])
+        if np.all(np.isfinite(measured)) and np.any(np.abs(measured) > self.position_limit):
+            self._refuse_sample(msg, t_ns, f"{measured.tolist()} m is beyond +/-"
+                                f"{self.position_limit} m (position_limit)")
+            return
         try:
             out = self.law.step(
                 ref.position[0], ref.velocity[0], ref.tangent[0], ref.curvature[0], measured
             )
         except ValueError as exc:
-            self.counts["rejected_samples"] += 1
-            self.get_logger().warning(
-                f"sample at t={t_ns / NS_PER_S:.6f} s refused, holding the last command: {exc}",
-                throttle_duration_sec=1.0,
-            )
-            self._publish_command(msg, t_ns, self._hold_command)
+            self._refuse_sample(msg, t_ns, str(exc))
             return
         self.counts["samples"] += 1
         self._hold_command = np.asarray(out.command, dtype=float).reshape(2)
@@ -235,13 +248,30 @@ class ControllerNode(Node):
             setpoint.point.x, setpoint.point.y = map(float, ref.position[0])
             self._setpoint_pub.publish(setpoint)
 
+    def _refuse_sample(self, msg: PointStamped, t_ns: int, reason: str) -> None:
+        """Count, log (throttled here: rclpy inspects the frame per call), hold the command."""
+        self.counts["rejected_samples"] += 1
+        if time.monotonic() - self._last_refusal_log > 1.0:
+            self._last_refusal_log = time.monotonic()
+            self.get_logger().warning(
+                f"sample at t={t_ns / NS_PER_S:.6f} s refused, holding the last command: {reason}"
+                f" ({self.counts['rejected_samples']} refused so far)"
+            )
+        self._publish_command(msg, t_ns, self._hold_command)
+
     def _publish_diagnostics(self) -> None:
         """1 Hz: samples answered, refused (non-finite) and held for want of a reference."""
         # /diagnostics is shared by every suite in the domain: the full node name tells them apart
         status = DiagnosticStatus(
             name=f"{self.get_fully_qualified_name()}: law", hardware_id="ccc_controller"
         )
-        if self.counts["rejected_samples"]:
+        silent_s = time.monotonic() - self._last_sample_wall if self._last_sample_wall else 0.0
+        if silent_s > self.measurement_timeout:
+            status.level = DiagnosticStatus.WARN if self.lockstep else DiagnosticStatus.ERROR
+            status.message = (
+                f"no stage/position sample for {silent_s:.1f} s: is the stage driver running?"
+            )
+        elif self.counts["rejected_samples"]:
             status.level = DiagnosticStatus.WARN
             status.message = (
                 "non-finite samples were refused (last command held); check the sensor chain"

@@ -96,6 +96,26 @@ TABLE: ParameterTable = (
         read_only=True,
     ),
     ParameterSpec("frame_id", "stage", "frame of the published error vectors", read_only=True),
+    ParameterSpec(
+        "position_limit",
+        1e-3,
+        "a measurement beyond +/- this (either axis) is impossible for the stage: refused and "
+        "counted like a non-finite one, the last command held",
+        unit="m",
+        low=1e-9,
+        high=1.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "measurement_timeout",
+        0.5,
+        "no stage/position sample for this long (wall time) after the first: /diagnostics "
+        "ERROR (real time) or WARN (lockstep), the stage driver is gone or stalled",
+        unit="s",
+        low=0.01,
+        high=60.0,
+        read_only=True,
+    ),
 )
 
 #: The parameters that make up the law (``ros2 param set`` changes them at run time).

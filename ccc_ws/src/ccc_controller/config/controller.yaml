@@ -8,6 +8,8 @@ ccc_controller:
   ros__parameters:
     control_rate: 1000.0        # Hz, must equal stage_driver's control_rate (read-only)
     frame_id: stage             # frame of the published error vectors (read-only)
+    position_limit: 0.001       # m, measurements beyond +/- this are refused (read-only)
+    measurement_timeout: 0.5    # s without stage/position -> /diagnostics ERROR (read-only)
     cross_coupling: true        # false: PI alone
     estimator: linear           # linear (eqs. 13-14) | circle (eq. 1) | curvature (2nd order)
     anti_windup: back_calculation   # none | conditional_integration | back_calculation

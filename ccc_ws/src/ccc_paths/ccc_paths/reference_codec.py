@@ -14,6 +14,9 @@ table. ``ccc/path`` (nav_msgs/Path) is the same samples as poses, for RViz.
 
 from __future__ import annotations
 
+import json
+import math
+
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PoseStamped, Transform, Twist
@@ -103,13 +106,52 @@ def path_message(ref: Reference, frame_id: str) -> PathMsg:
     return msg
 
 
+#: Largest |t0| a path description may carry: int64 ns with room for the path itself (146 years).
+MAX_ABS_T0_NS = 2**62
+
+
+def path_span_from_description(text: str) -> tuple[int, float, float]:
+    """
+    ``/ccc/path_description`` JSON -> (t0_ns, sample_rate Hz, duration s), checked.
+
+    ValueError with what is wrong: a description that cannot be a path is refused, not used (a
+    latched bad one would otherwise stop the controller on every start).
+    """
+    try:
+        description = json.loads(text)
+        t0, rate = description["t0_ns"], float(description["sample_rate"])
+        durations = [float(segment["duration"]) for segment in description["segments"]]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"not a ccc path description ({type(exc).__name__}: {exc})") from None
+    if isinstance(t0, bool) or not isinstance(t0, (int, float)) or not math.isfinite(t0):
+        raise ValueError(f"t0_ns={t0!r} is not a finite number of nanoseconds")
+    if abs(t0) > MAX_ABS_T0_NS:
+        raise ValueError(f"t0_ns={t0!r} is beyond +/-2^62 ns")
+    if not (math.isfinite(rate) and rate > 0):
+        raise ValueError(f"sample_rate={rate!r} must be a finite rate > 0 Hz")
+    if not all(math.isfinite(d) and d >= 0 for d in durations) or not sum(durations) > 0:
+        raise ValueError(f"segment durations {durations} must be finite, >= 0 s, and not all 0")
+    return int(t0), rate, sum(durations)
+
+
 def reference_from_message(msg: MultiDOFJointTrajectory) -> Reference:
-    """Decode one ``/ccc/reference`` chunk (inverse of the trajectory publisher's encoding)."""
+    """
+    Decode one ``/ccc/reference`` chunk (inverse of the trajectory publisher's encoding).
+
+    ValueError when a point lacks its transform, velocity or acceleration, a value is not finite,
+    or the times do not increase: such a chunk is refused whole.
+    """
     t0_ns = time_ns(msg.header.stamp)
     n = len(msg.points)
     t_ns = np.empty(n, np.int64)
     values = np.empty((n, 9))
     for i, point in enumerate(msg.points):
+        if not (point.transforms and point.velocities and point.accelerations):
+            raise ValueError(
+                f"point {i} has {len(point.transforms)} transforms, {len(point.velocities)} "
+                f"velocities and {len(point.accelerations)} accelerations; the reference needs "
+                "one of each"
+            )
         tr, vel, acc = point.transforms[0], point.velocities[0], point.accelerations[0]
         t_ns[i] = t0_ns + point.time_from_start.sec * NS_PER_S + point.time_from_start.nanosec
         values[i] = (
@@ -123,6 +165,11 @@ def reference_from_message(msg: MultiDOFJointTrajectory) -> Reference:
             acc.linear.x,
             acc.linear.y,
         )
+    if not np.all(np.isfinite(values)):
+        bad = int(np.argmin(np.all(np.isfinite(values), axis=1)))
+        raise ValueError(f"point {bad} has a value that is not finite")
+    if n > 1 and not np.all(np.diff(t_ns) > 0):
+        raise ValueError("the points' times do not increase")
     velocity = values[:, 4:6]
     return Reference(
         t_ns,

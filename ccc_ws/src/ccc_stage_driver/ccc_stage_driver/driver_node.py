@@ -70,6 +70,8 @@ from ccc_stage_driver.safety import CommandGuard, GuardState, SensorMonitor
 
 #: How often the graph is searched for a second commander or a second driver.
 GRAPH_CHECK_PERIOD_S = 0.2
+#: A hardware-timed backend is waited on from this long before its next sample clock.
+HARDWARE_WAKE_EARLY_NS = 300_000
 #: A ramp to the safe value ends after this many samples whatever (10 V at 1e-3 V/s would not).
 MAX_RAMP_SAMPLES = 20000
 
@@ -116,6 +118,7 @@ class StageDriver(LifecycleNode):
         self.active = False
         self._configure_problem: Optional[str] = None
         self._last_refusal_log = 0.0
+        self._last_clock_ns = 0
         self._configure_reading: Optional[np.ndarray] = None
 
         self.period_ns = NS_PER_S / self.control_rate
@@ -201,7 +204,9 @@ class StageDriver(LifecycleNode):
         self.backend = backend
         # the simulated stage does not move between samples: this reading is its sample 0 (a
         # second read would advance it a period); a hardware-timed one waits for its clock
-        self._configure_reading = None if backend.hardware_timed else first
+        self._configure_reading = (
+            None if backend.hardware_timed and self.mode == "realtime" else first
+        )
         self.get_logger().info(
             f"configured: {self.backend_name} backend, sensors read ({first[0]:.4g}, "
             f"{first[1]:.4g}) m, output {self.guard.output.tolist()} V"
@@ -344,8 +349,10 @@ class StageDriver(LifecycleNode):
             if self._configure_reading is not None:
                 measured, self._configure_reading = self._configure_reading, None
             else:
-                if backend.hardware_timed and backend.wait_for_sample_clock():
-                    self.counts["late_sample_clocks"] += 1
+                if backend.hardware_timed:
+                    if backend.wait_for_sample_clock():
+                        self.counts["late_sample_clocks"] += 1
+                    self._last_clock_ns = time.monotonic_ns()
                 measured = backend.sample()
         except BackendFault as exc:
             self._fault(f"{self.backend_name} backend: {exc}")
@@ -388,9 +395,6 @@ class StageDriver(LifecycleNode):
             if k is None:
                 self.counts["unmatched_commands"] += 1
             return  # a duplicate answer to a retransmitted sample, or one for no sample of ours
-        self.answered_k = k
-        if k in self._published_at:
-            self.latencies.append(time.monotonic() - self._published_at[k])
         now_s = (
             self._stage_time_ns(k)
             if self.mode == "lockstep"
@@ -405,6 +409,13 @@ class StageDriver(LifecycleNode):
                 f"refused command for sample {k}: {reason}; holding the last output "
                 f"({self.guard.refused} refused so far)"
             )
+        if reason and self.guard.state is not GuardState.FAULT:
+            # a bad command (NaN, out of range, from a second sender) uses up nothing: the
+            # controller's own answer for this sample may still come
+            return
+        self.answered_k = k
+        if k in self._published_at:
+            self.latencies.append(time.monotonic() - self._published_at[k])
         if self.mode == "lockstep" and k == self.k and not self.finished and self.backend:
             self.backend.write(self.guard.update(now_s, 1.0 / self.control_rate))
             self.k += 1
@@ -432,6 +443,10 @@ class StageDriver(LifecycleNode):
         """Monotonic time the next realtime sample is due (None in lockstep or when finished)."""
         if self.mode != "realtime" or self.finished or not self.active:
             return None
+        if self.backend is not None and self.backend.hardware_timed and self._last_clock_ns:
+            # the card's sample clock paces the loop: wake shortly before its next edge and
+            # wait for it in the backend (the monotonic clock and the card's drift apart)
+            return self._last_clock_ns + round(self.period_ns) - HARDWARE_WAKE_EARLY_NS
         return self._anchor_mono_ns + round((self._next_k - self._anchor_k) * self.period_ns)
 
     def on_deadline(self, now_ns: int) -> None:

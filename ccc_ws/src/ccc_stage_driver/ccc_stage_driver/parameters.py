@@ -16,6 +16,11 @@ from typing import Any, Mapping, Optional
 from ccc_common.amplifier import AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V
 from ccc_common.parameter_table import names, ParameterSpec, ParameterTable, per_axis
 from ccc_stage_driver.backend import BACKENDS
+from ccc_stage_driver.nidaqmx_backend import (
+    NIDAQMX_PARAMETER_DEFAULTS,
+    NIDAQMX_PARAMETER_DESCRIPTIONS,
+    TERMINAL_CONFIGS,
+)
 from ccc_stage_driver.safety import GuardConfig, SensorLimits, validate_guard_config
 
 NODE_NAME = "stage_driver"
@@ -104,6 +109,20 @@ GUARD_TABLE: ParameterTable = (
 GUARD_PARAMETERS = tuple(names(GUARD_TABLE))
 
 INITIAL_STATES = ("active", "inactive", "unconfigured")
+
+#: The nidaqmx backend's settings (``ccc_stage_driver.nidaqmx_backend`` owns names and defaults;
+#: that module imports nidaqmx only when the backend opens).
+NIDAQMX_TABLE: ParameterTable = tuple(
+    ParameterSpec(
+        name,
+        default,
+        NIDAQMX_PARAMETER_DESCRIPTIONS[name][1],
+        unit=NIDAQMX_PARAMETER_DESCRIPTIONS[name][0],
+        choices=TERMINAL_CONFIGS if name == "daq_terminal_config" else (),
+        read_only=True,
+    )
+    for name, default in NIDAQMX_PARAMETER_DEFAULTS.items()
+)
 
 TABLE: ParameterTable = (
     ParameterSpec("backend", "sim", "stage I/O backend", choices=BACKENDS, read_only=True),
@@ -204,6 +223,7 @@ TABLE: ParameterTable = (
         high=10.0,
         read_only=True,
     ),
+    *NIDAQMX_TABLE,
     *GUARD_TABLE,
 )
 

@@ -16,6 +16,22 @@ stage_driver:
     start_delay: 0.5            # s of wall time, lockstep: after the subscribers match
     clock_period: 0.01          # s of stage time between /clock messages, lockstep
     max_catch_up: 0.1           # s of wall time a realtime driver catches up after a stall
+    # nidaqmx backend (read-only; docs/hardware.md has the wiring and a PCIe-6363 file)
+    daq_device: Dev1            # DAQmx device name
+    daq_ai_channels: [ai0, ai1] # x, y sensor conditioner outputs
+    daq_ao_channels: [ao0, ao1] # x, y amplifier inputs
+    daq_terminal_config: DIFF   # RSE | NRSE | DIFF | PSEUDO_DIFF | DEFAULT
+    daq_ai_min: 0.0             # V
+    daq_ai_max: 10.0            # V
+    daq_ao_min: -10.0           # V
+    daq_ao_max: 10.0            # V
+    sensor_v_per_m_x: 200000.0  # V/m (0.2 V/um)
+    sensor_v_per_m_y: 200000.0  # V/m
+    sensor_offset_v_x: 0.0      # V at 0 m
+    sensor_offset_v_y: 0.0      # V
+    amplifier_gain_x: 100.0     # V/V
+    amplifier_gain_y: 100.0     # V/V
+    daq_grpc_address: ""        # "" = the local NI driver; host:port = an NI gRPC Device Server
     # command guard (writable)
     u_min_x: 0.0                # V, amplifier input
     u_min_y: 0.0                # V
