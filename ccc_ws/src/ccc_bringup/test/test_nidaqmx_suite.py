@@ -19,6 +19,7 @@ from geometry_msgs.msg import PointStamped
 import numpy as np
 import pytest
 
+from ccc_bringup.suite import SUITE
 from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all, wait_until
 from ccc_common.qos import RECORD
 from ccc_paths.presets import build_preset, PresetParams
@@ -29,20 +30,72 @@ pytest.importorskip("nidaqmx", reason="nidaqmx (pip install 'nidaqmx[grpc]') is 
 pytest.importorskip("grpc", reason="grpcio (pip install 'nidaqmx[grpc]') is not installed")
 
 
-@pytest.fixture
-def fake_daq(tmp_path: Path):
-    writes = tmp_path / "ao_writes.jsonl"
+def start_fake_daq(writes: Path, *options: str) -> tuple[subprocess.Popen, str]:
     server = subprocess.Popen(
         [sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
-         "--seed", "0", "--record-writes", str(writes)],
+         "--seed", "0", "--record-writes", str(writes), *options],
         stdout=subprocess.PIPE,
         text=True,
     )
     address = server.stdout.readline().strip()
     assert ":" in address, f"the fake server printed {address!r} instead of its address"
+    return server, address
+
+
+@pytest.fixture
+def fake_daq(tmp_path: Path):
+    writes = tmp_path / "ao_writes.jsonl"
+    server, address = start_fake_daq(writes)
     yield address, writes
     server.terminate()
     server.wait(10)
+
+
+def last_write(writes: Path) -> list[float]:
+    return json.loads(writes.read_text().strip().splitlines()[-1])["values"]
+
+
+@pytest.mark.parametrize(
+    "options, fragment",
+    [
+        (("--fail-after", "300", "--error", "-200088"), "-200088"),  # a DAQmx error mid-run
+        (("--fail-after", "300", "--error", "-200088", "--fail-call", "ReadAnalogF64"), "-200088"),
+    ],
+)
+def test_a_daqmx_error_mid_run_is_a_latched_fault_with_safe_outputs(tmp_path, options, fragment):
+    """The driver reports ERROR at once, says what happened, and leaves the outputs safe."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    writes = tmp_path / "ao_writes.jsonl"
+    server, address = start_fake_daq(writes, *options)
+    env = private_ros_env()
+    client = GraphClient(env)
+    arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
+    processes = start_suite(
+        env=env,
+        echo=False,
+        overrides={"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address}},
+    )
+
+    def driver_status() -> dict:
+        for array in reversed(list(arrays)):
+            for status in array.status:
+                if status.name == "/stage_driver: stage":
+                    values = {kv.key: kv.value for kv in status.values}
+                    return dict(values, level=status.level)
+        return {}
+
+    try:
+        wait_until(lambda: driver_status().get("state") == "fault", 60.0, "the driver's fault")
+        status = driver_status()
+        assert status["level"] == DiagnosticStatus.ERROR and fragment in status["fault"]
+        wait_until(lambda: last_write(writes) == [0.0, 0.0], 10.0, "the safe value written")
+    finally:
+        stop_all(processes)
+        client.close()
+        server.terminate()
+        server.wait(10)
+    assert last_write(writes) == [0.0, 0.0]
 
 
 def test_the_papers_experiment_through_the_nodes_on_the_nidaqmx_backend(fake_daq):
@@ -98,5 +151,40 @@ def test_the_papers_experiment_through_the_nodes_on_the_nidaqmx_backend(fake_daq
     assert nodes["max_contour_error_nm"] < 1.25 * sim["max_contour_error_nm"]
     assert abs(nodes["rms_contour_error_nm"] - sim["rms_contour_error_nm"]) < 0.5
     # stopping the driver wrote the safe value last
-    last = json.loads(writes.read_text().strip().splitlines()[-1])
-    assert np.allclose(last["values"], [0.0, 0.0]), last
+    assert np.allclose(last_write(writes), [0.0, 0.0]), last_write(writes)
+
+
+def test_a_killed_device_server_is_a_latched_fault_said_in_one_line(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    writes = tmp_path / "ao_writes.jsonl"
+    server, address = start_fake_daq(writes)
+    env = private_ros_env()
+    client = GraphClient(env)
+    arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
+    processes = start_suite(
+        env=env,
+        echo=False,
+        specs=[spec for spec in SUITE if spec.executable == "stage_driver"],
+        overrides={"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address}},
+    )
+
+    def driver_status() -> dict:
+        for array in reversed(list(arrays)):
+            for status in array.status:
+                if status.name == "/stage_driver: stage":
+                    return dict({kv.key: kv.value for kv in status.values}, level=status.level)
+        return {}
+
+    try:
+        wait_until(lambda: int(driver_status().get("samples", 0)) > 100, 30.0, "sampling")
+        server.kill()
+        server.wait(10)
+        wait_until(lambda: driver_status().get("state") == "fault", 15.0, "the driver's fault")
+        status = driver_status()
+        assert status["level"] == DiagnosticStatus.ERROR
+        assert "\n" not in status["fault"] and "nidaqmx" in status["fault"], status["fault"]
+        assert all(p.popen.poll() is None for p in processes), "the driver must stay up"
+    finally:
+        stop_all(processes)
+        client.close()
