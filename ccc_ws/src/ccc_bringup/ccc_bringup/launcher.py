@@ -16,7 +16,8 @@ SIGINT (then SIGTERM, SIGKILL) on Ctrl-C or when one of them exits.
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 import os
 import signal
 import subprocess
@@ -36,10 +37,15 @@ from ccc_bringup.suite import (
 )
 
 
+OUTPUT_LINES_KEPT = 500
+
+
 @dataclass
 class NodeProcess:
     name: str
     popen: subprocess.Popen
+    #: the process's last output lines (kept whether or not they are echoed)
+    output: deque = field(default_factory=lambda: deque(maxlen=OUTPUT_LINES_KEPT))
 
     def stop(self, timeout: float = 5.0) -> int:
         """SIGINT (a clean shutdown: the recorder closes its bag), then SIGTERM, then SIGKILL."""
@@ -82,6 +88,7 @@ def start_process(
 def _forward(process: NodeProcess, echo: bool) -> None:
     assert process.popen.stdout is not None
     for line in process.popen.stdout:
+        process.output.append(line)
         if echo:
             sys.stdout.write(f"[{process.name}] {line}")
             sys.stdout.flush()

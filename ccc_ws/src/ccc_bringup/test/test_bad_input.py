@@ -79,7 +79,13 @@ def controller():
     client = GraphClient(env)
     arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
     driver = FakeDriver(client)
-    processes = start_suite(env=env, echo=False, specs=CONTROLLER_AND_PATH)
+    # this stand-in driver does not follow the path: no divergence watchdog for it
+    processes = start_suite(
+        env=env,
+        echo=False,
+        specs=CONTROLLER_AND_PATH,
+        overrides={"ccc_controller": {"divergence_error": 1.0}},
+    )
     wait_until(lambda: driver.positions.get_subscription_count() >= 1, 20.0, "the controller")
     yield env, client, arrays, driver, processes
     stop_all(processes)
@@ -156,7 +162,10 @@ def test_malformed_paths_references_and_samples_are_refused_and_the_controller_g
     controller_process.popen.send_signal(signal.SIGINT)
     controller_process.popen.wait(10)
     restarted = start_suite(
-        env=env, echo=False, specs=[s for s in SUITE if s.executable == "ccc_controller"]
+        env=env,
+        echo=False,
+        specs=[s for s in SUITE if s.executable == "ccc_controller"],
+        overrides={"ccc_controller": {"divergence_error": 1.0}},
     )
     processes += restarted
     time.sleep(3.0)
@@ -183,6 +192,45 @@ def test_a_killed_driver_is_reported_by_the_controller():
         status = controller_status(arrays)
         assert "no stage/position sample" in status["message"]
         assert time.monotonic() - killed_at < 2.5
+    finally:
+        stop_all(processes)
+        client.close()
+
+
+def test_gains_beyond_the_stability_bound_trip_the_watchdog_and_the_output_goes_safe():
+    """Gains of 1e12 V/m are inside the declared range; that loop bangs between the limits."""
+    env = private_ros_env()
+    client = GraphClient(env)
+    arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
+    processes = start_suite(env=env, echo=False)
+
+    def driver_status() -> dict:
+        for array in reversed(list(arrays)):
+            for status in array.status:
+                if status.name == "/stage_driver: stage":
+                    return dict({kv.key: kv.value for kv in status.values}, level=status.level)
+        return {}
+
+    try:
+        wait_until(
+            lambda: controller_status(arrays).get("message") == "controlling", 30.0, "controlling"
+        )
+        accepted = client.set_parameters("ccc_controller", {"kp_x": 1e12, "kp_y": 1e12})
+        assert all(r.successful for r in accepted)
+        wait_until(
+            lambda: "diverging" in controller_status(arrays).get("message", ""),
+            10.0,
+            "the divergence watchdog",
+        )
+        assert controller_status(arrays)["level"] == DiagnosticStatus.ERROR
+        wait_until(lambda: driver_status().get("state") == "stale", 5.0, "the driver going stale")
+        wait_until(
+            lambda: (float(driver_status()["output_x"]), float(driver_status()["output_y"]))
+            == (0.0, 0.0),
+            5.0,
+            "the safe output",
+        )
+        assert driver_status()["level"] == DiagnosticStatus.ERROR
     finally:
         stop_all(processes)
         client.close()

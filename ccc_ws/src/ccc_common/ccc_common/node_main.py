@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import ctypes
+import signal
 import sys
+import threading
 import time
 from typing import Any, Callable, Optional, Protocol, Sequence
 
@@ -12,6 +14,7 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from ccc_common.intra_process import IntraProcessBus
 
@@ -35,8 +38,24 @@ def run_nodes(
     args: Optional[Sequence[str]] = None,
     name: str = "node",
 ) -> int:
-    """:func:`run` for the nodes of one process (``ccc_container``), destroyed in reverse order."""
-    rclpy.init(args=None if args is None else list(args))
+    """
+    :func:`run` for the nodes of one process (``ccc_container``), destroyed in reverse order.
+
+    SIGINT and SIGTERM only ask the spin loop to stop: with rclpy's handlers (or Python's
+    KeyboardInterrupt) the signal lands inside whatever callback runs, which the EventsExecutor
+    then reports as ``[FATAL] Exception in 'timers' callback``, and the nodes are destroyed on an
+    invalid context (no safe-value ramp, no log). Here the loop ends between callbacks, the nodes
+    are destroyed while the context is still valid (the driver ramps to its safe value, the
+    recorder closes its bag), then rclpy shuts down.
+    """
+    rclpy.init(
+        args=None if args is None else list(args),
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
+    stop = threading.Event()
+    previous = {
+        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     nodes: Sequence[Node] = ()
     try:
         try:
@@ -44,17 +63,15 @@ def run_nodes(
         except (ValueError, ParameterException) as error:
             print(f"{name}: {error}", file=sys.stderr)
             return 1
-        spin_nodes(nodes, bus)
+        spin_nodes(nodes, bus, until=stop.is_set)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # Ctrl-C/SIGTERM invalidated the context while a callback ran: a clean stop, not an error.
     finally:
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
 
 

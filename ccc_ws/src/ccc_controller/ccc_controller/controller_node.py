@@ -29,6 +29,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ccc_common import qos, topics
@@ -98,8 +99,15 @@ class ControllerNode(Node):
             "out_of_order_samples": 0,
             "refused_reference_chunks": 0,
             "refused_path_descriptions": 0,
+            "divergence_faults": 0,
         }
         self.position_limit = float(declared["position_limit"])
+        self.divergence_error = float(declared["divergence_error"])
+        self.saturation_samples = max(1, round(declared["saturation_time"] * self.control_rate))
+        self._saturated_run, self._run_max_error = 0, 0.0
+        self._run_low, self._run_high = np.zeros(2), np.zeros(2)
+        self.fault: Optional[str] = None
+        self.create_service(Trigger, "~/reset", self._on_reset)
         self.measurement_timeout = float(declared["measurement_timeout"])
         self._last_sample_wall = 0.0
         self._last_refusal_log = 0.0
@@ -230,6 +238,8 @@ class ControllerNode(Node):
             return
         self.counts["samples"] += 1
         self._hold_command = np.asarray(out.command, dtype=float).reshape(2)
+        if self._diverging(out):
+            return  # no command: the driver's guard ramps to its safe value
         self._publish_command(msg, t_ns, self._hold_command)
         stamp = msg.header.stamp
         if self._tracking_pub.get_subscription_count():
@@ -247,6 +257,58 @@ class ControllerNode(Node):
             setpoint.header.frame_id = self.frame_id
             setpoint.point.x, setpoint.point.y = map(float, ref.position[0])
             self._setpoint_pub.publish(setpoint)
+
+    def _diverging(self, out: Any) -> bool:
+        """
+        Watchdog: saturated for ``saturation_time``, banging across the range or far off.
+
+        Far off: an error beyond ``divergence_error`` during the saturated run. A loop whose gains
+        are beyond its stability bound bangs between the amplifier limits while its error grows;
+        holding a saturated command then only drives the stage harder.
+        """
+        if self.fault:
+            return True
+        error = max(
+            float(np.max(np.abs(out.error))), float(np.max(np.abs(out.contour.vector)))
+        )
+        command = np.reshape(out.command, 2)
+        if bool(np.any(out.saturated)):
+            self._saturated_run += 1
+            self._run_max_error = max(self._run_max_error, error)
+            self._run_low = np.minimum(self._run_low, command)
+            self._run_high = np.maximum(self._run_high, command)
+        else:
+            self._saturated_run, self._run_max_error = 0, 0.0
+            self._run_low, self._run_high = command.copy(), command.copy()
+        if self._saturated_run < self.saturation_samples:
+            return False
+        span = float(np.max(self._run_high - self._run_low))
+        full_range = float(
+            np.min(np.asarray(self.law.config.u_max) - np.asarray(self.law.config.u_min))
+        )
+        chattering = span > 0.5 * full_range
+        if not chattering and self._run_max_error <= self.divergence_error:
+            return False  # e.g. at rest against the lower limit: saturated but harmless
+        error = self._run_max_error
+        self.fault = (
+            f"diverging: the command stayed saturated for {self._saturated_run} samples"
+            + (f", banging across {span:.3g} V" if chattering else "")
+            + f", error up to {error:.3g} m (divergence_error {self.divergence_error:g} m); "
+            "commands stopped, the driver ramps to its safe value; fix the gains, then ~/reset"
+        )
+        self.counts["divergence_faults"] += 1
+        self.get_logger().error(self.fault)
+        self._publish_diagnostics()
+        return True
+
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.fault:
+            response.success, response.message = False, "no fault is latched"
+            return response
+        self.fault, self._saturated_run, self._run_max_error = None, 0, 0.0
+        self.law.reset()
+        response.success, response.message = True, "watchdog cleared, law state reset"
+        return response
 
     def _refuse_sample(self, msg: PointStamped, t_ns: int, reason: str) -> None:
         """Count, log (throttled here: rclpy inspects the frame per call), hold the command."""
@@ -266,7 +328,9 @@ class ControllerNode(Node):
             name=f"{self.get_fully_qualified_name()}: law", hardware_id="ccc_controller"
         )
         silent_s = time.monotonic() - self._last_sample_wall if self._last_sample_wall else 0.0
-        if silent_s > self.measurement_timeout:
+        if self.fault:
+            status.level, status.message = DiagnosticStatus.ERROR, self.fault
+        elif silent_s > self.measurement_timeout:
             status.level = DiagnosticStatus.WARN if self.lockstep else DiagnosticStatus.ERROR
             status.message = (
                 f"no stage/position sample for {silent_s:.1f} s: is the stage driver running?"

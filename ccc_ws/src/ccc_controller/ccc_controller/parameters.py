@@ -107,6 +107,25 @@ TABLE: ParameterTable = (
         read_only=True,
     ),
     ParameterSpec(
+        "divergence_error",
+        20e-6,
+        "divergence watchdog: the command saturated for saturation_time while the axial or "
+        "contour error exceeds this is a fault (commands stop, the driver ramps to safe)",
+        unit="m",
+        low=1e-9,
+        high=1.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "saturation_time",
+        0.05,
+        "divergence watchdog: how long the command may stay saturated with a large error",
+        unit="s",
+        low=1e-3,
+        high=60.0,
+        read_only=True,
+    ),
+    ParameterSpec(
         "measurement_timeout",
         0.5,
         "no stage/position sample for this long (wall time) after the first: /diagnostics "
