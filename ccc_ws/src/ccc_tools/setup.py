@@ -24,6 +24,7 @@ setup(
             "ccc_report = ccc_tools.report:main",
             "ccc_experiment = ccc_tools.offline_experiment:main",
             "ccc_tuning = ccc_tools.tuning:main",
+            "ccc_reindex = ccc_tools.reindex:main",
         ],
     },
 )

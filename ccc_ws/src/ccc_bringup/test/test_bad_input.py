@@ -234,3 +234,41 @@ def test_gains_beyond_the_stability_bound_trip_the_watchdog_and_the_output_goes_
     finally:
         stop_all(processes)
         client.close()
+
+
+def test_a_restarted_trajectory_publisher_does_not_step_the_reference():
+    """Its new path starts at the rest point, 25 um from the stage on the circle: refused."""
+    env = private_ros_env()
+    client = GraphClient(env)
+    arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
+    setpoints = client.collect(PointStamped, "/ccc/setpoint", STREAM)
+    processes = start_suite(env=env, echo=False)
+    try:
+        wait_until(
+            lambda: controller_status(arrays).get("message") == "controlling", 30.0, "controlling"
+        )
+        time.sleep(5.0)  # the stage is on the circle now, far from the path's start point
+        publisher = next(p for p in processes if p.name == "trajectory_publisher")
+        publisher.popen.send_signal(signal.SIGINT)
+        publisher.popen.wait(10)
+        processes += start_suite(
+            env=env, echo=False, specs=[s for s in SUITE if s.executable == "trajectory_publisher"]
+        )
+        before = len(setpoints)
+        wait_until(
+            lambda: int(controller_status(arrays).get("refused_reference_jumps", 0)) >= 1,
+            15.0,
+            "the new path refused",
+        )
+        status = controller_status(arrays)
+        assert status["level"] == DiagnosticStatus.WARN
+        assert "refused a new path" in status["message"]
+        time.sleep(1.0)
+        # the reference the law tracks moves on smoothly (the circle: ~5 nm per sample; a busy
+        # controller answers the newest sample, so a few can be skipped: never a 35 um step)
+        xy = np.array([(m.point.x, m.point.y) for m in list(setpoints)[before - 1:]])
+        steps = np.hypot(*np.diff(xy, axis=0).T)
+        assert len(steps) > 500 and steps.max() < 1e-6, f"a reference step of {steps.max():.3g} m"
+    finally:
+        stop_all(processes)
+        client.close()

@@ -14,7 +14,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ccc_common.parameter_table import names, ParameterSpec, ParameterTable
+from ccc_common.parameter_table import by_name, names, ParameterSpec, ParameterTable
 
 Validator = Callable[[Mapping[str, Any]], Optional[str]]
 Applier = Callable[[Mapping[str, Any]], None]
@@ -63,11 +63,14 @@ def install_validated_parameters(
     finds the merged result (current values updated by the whole request, so x and y set together
     are checked together) invalid.
 
-    The descriptor ranges are enforced by rclpy before this runs; ``validate`` adds what ranges
-    cannot say (NaN, crossed limits, stability bounds).
+    The descriptor ranges are enforced by rclpy before this runs, but with a relative tolerance
+    of 1e-6 (``Node.PARAM_REL_TOL``: 1e12 + 1e6 passes a 1e12 bound), so each value is checked
+    against its table entry exactly here too; ``validate`` adds what ranges cannot say (NaN,
+    crossed limits, stability bounds).
     """
     watched = names(table)
     watched_set = set(watched)
+    specs = by_name(table)
 
     def on_set(params: list[Parameter]) -> SetParametersResult:
         relevant = [p for p in params if p.name in watched_set]
@@ -76,7 +79,8 @@ def install_validated_parameters(
         merged = parameter_values(node, watched)
         for p in relevant:
             merged[p.name] = p.value
-        reason = validate(merged)
+        problems = [specs[p.name].problem(p.value) for p in relevant]
+        reason = "; ".join(problem for problem in problems if problem) or validate(merged)
         if reason:
             node.get_logger().warning(f"rejected parameter change: {reason}")
             return SetParametersResult(successful=False, reason=reason)

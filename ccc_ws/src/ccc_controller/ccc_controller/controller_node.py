@@ -100,7 +100,12 @@ class ControllerNode(Node):
             "refused_reference_chunks": 0,
             "refused_path_descriptions": 0,
             "divergence_faults": 0,
+            "refused_reference_jumps": 0,
         }
+        self.max_reference_jump = float(declared["max_reference_jump"])
+        self._refused_paths: set[int] = set()
+        self._new_path_chunks: dict[int, list[Any]] = {}
+        self._last_measured: Optional[np.ndarray] = None
         self.position_limit = float(declared["position_limit"])
         self.divergence_error = float(declared["divergence_error"])
         self.saturation_samples = max(1, round(declared["saturation_time"] * self.control_rate))
@@ -166,7 +171,9 @@ class ControllerNode(Node):
             return
         try:
             chunk = reference_from_message(msg)
-            self.reference.insert(Time.from_msg(msg.header.stamp).nanoseconds, chunk)
+            t0_ns = Time.from_msg(msg.header.stamp).nanoseconds
+            for accepted in self._screen_new_path(t0_ns, chunk):
+                self.reference.insert(t0_ns, accepted)
         except (ValueError, OverflowError) as exc:
             self.counts["refused_reference_chunks"] += 1
             self.get_logger().error(
@@ -175,6 +182,37 @@ class ControllerNode(Node):
             )
             return
         self._retry_pending()
+
+    def _screen_new_path(self, t0_ns: int, chunk: Any) -> list[Any]:
+        """
+        Return the chunks to insert: a new path that starts away from the stage is refused.
+
+        A trajectory publisher restarted mid-run publishes its path again from the rest point:
+        following it would swing the stage tens of um at once. A new path (new start time) is
+        judged by its first sample against the measured position; its other chunks wait for that.
+        """
+        measured = self._last_measured
+        if t0_ns == self.reference.t0_ns or measured is None:
+            return [chunk]
+        if t0_ns in self._refused_paths:
+            return []
+        waiting = self._new_path_chunks.setdefault(t0_ns, [])
+        waiting.append(chunk)
+        first = next((c for c in waiting if c.t_ns[0] == t0_ns), None)
+        if first is None:
+            return []
+        del self._new_path_chunks[t0_ns]
+        jump = float(np.hypot(*(first.position[0] - measured)))
+        if jump <= self.max_reference_jump:
+            return waiting
+        self._refused_paths.add(t0_ns)
+        self.counts["refused_reference_jumps"] += 1
+        self.get_logger().warning(
+            f"refused a new path starting {jump * 1e6:.2f} um from the measured position (more "
+            f"than max_reference_jump {self.max_reference_jump * 1e6:g} um): bring the stage to "
+            "its start first, or start the path where the stage is"
+        )
+        return []
 
     def _on_description(self, msg: String) -> None:
         try:
@@ -225,6 +263,8 @@ class ControllerNode(Node):
             self._publish_command(msg, t_ns, self._hold_command)
             return
         measured = np.array([msg.point.x, msg.point.y])
+        if np.all(np.isfinite(measured)) and np.all(np.abs(measured) <= self.position_limit):
+            self._last_measured = measured
         if np.all(np.isfinite(measured)) and np.any(np.abs(measured) > self.position_limit):
             self._refuse_sample(msg, t_ns, f"{measured.tolist()} m is beyond +/-"
                                 f"{self.position_limit} m (position_limit)")
@@ -335,6 +375,9 @@ class ControllerNode(Node):
             status.message = (
                 f"no stage/position sample for {silent_s:.1f} s: is the stage driver running?"
             )
+        elif self.counts["refused_reference_jumps"]:
+            status.level = DiagnosticStatus.WARN
+            status.message = "refused a new path that does not start where the stage is"
         elif self.counts["rejected_samples"]:
             status.level = DiagnosticStatus.WARN
             status.message = (

@@ -107,6 +107,17 @@ TABLE: ParameterTable = (
         read_only=True,
     ),
     ParameterSpec(
+        "max_reference_jump",
+        2e-6,
+        "a new path (new start time) must start within this distance of the measured position; "
+        "one that starts farther away (a restarted trajectory publisher) is refused, with a "
+        "warning",
+        unit="m",
+        low=0.0,
+        high=1.0,
+        read_only=True,
+    ),
+    ParameterSpec(
         "divergence_error",
         20e-6,
         "divergence watchdog: the command saturated for saturation_time while the axial or "

@@ -10,6 +10,7 @@ ccc_controller:
     frame_id: stage             # frame of the published error vectors (read-only)
     position_limit: 0.001       # m, measurements beyond +/- this are refused (read-only)
     measurement_timeout: 0.5    # s without stage/position -> /diagnostics ERROR (read-only)
+    max_reference_jump: 2.0e-06 # m, a new path must start this close to the stage (read-only)
     divergence_error: 2.0e-05   # m, watchdog: saturated with an error beyond this ...
     saturation_time: 0.05       # s ... for this long: fault, commands stop (read-only)
     cross_coupling: true        # false: PI alone

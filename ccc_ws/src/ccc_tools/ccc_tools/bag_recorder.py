@@ -10,7 +10,10 @@ serialized (``raw=True``: nothing is decoded or re-encoded) and appends them, st
 node clock's time of reception, to :class:`ccc_tools.bagio.BagWriter`. Chunks are flushed to the
 file when they reach ``max_cache_size`` bytes or are ``flush_period`` old; SIGINT/SIGTERM close the
 bag (summary, footer, metadata.yaml); after SIGKILL every flushed chunk stays readable with
-:class:`ccc_tools.bagio.BagReader` (there is no metadata.yaml then: see docs/recording.md).
+:class:`ccc_tools.bagio.BagReader` (there is no metadata.yaml then: ``ccc_reindex`` adds it, see
+docs/recording.md). When the bag cannot be written (disk full, I/O error) the recorder stops
+recording with one error line (the file, the bytes and messages on disk, what to do), keeps what
+was flushed readable, and ``main`` exits with status 2.
 
 Parameters: output (bag folder, read-only), topics (string array), storage ("mcap"),
 max_cache_size (bytes), flush_period (s), discovery_period (s).
@@ -18,9 +21,10 @@ max_cache_size (bytes), flush_period (s), discovery_period (s).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 import importlib
 from pathlib import Path
+import signal
 import sys
 import time
 from typing import Any, Optional
@@ -42,7 +46,13 @@ from ccc_common.intra_process import create_subscription, IntraProcessBus
 from ccc_common.node_main import run
 from ccc_common.parameter_table import ParameterSpec, ParameterTable
 from ccc_common.ros_parameters import declare_table
-from ccc_tools.bagio import BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD, MAX_CHUNK_SIZE
+from ccc_tools.bagio import (
+    BagWriteError,
+    BagWriter,
+    DEFAULT_CHUNK_SIZE,
+    DEFAULT_FLUSH_PERIOD,
+    MAX_CHUNK_SIZE,
+)
 
 NODE_NAME = "bag_recorder"
 TABLE: ParameterTable = (
@@ -100,6 +110,8 @@ TABLE: ParameterTable = (
 # (/ccc/reference keeps 256 chunks), so neither a slow callback nor a late join loses a sample.
 SUBSCRIPTION_DEPTH = 1000
 _NS_PER_S = 1_000_000_000
+#: exit status of ``bag_recorder`` when the bag could not be written (1: bad parameters)
+EXIT_WRITE_FAILED = 2
 
 
 def _qos_time(nanoseconds: int) -> QosTime:
@@ -162,11 +174,21 @@ class BagRecorder(Node):
     """Records the ``topics`` parameter's topics to the bag folder ``output``."""
 
     def __init__(
-        self, intra_process: Optional[IntraProcessBus] = None, **node_options: Any
+        self,
+        intra_process: Optional[IntraProcessBus] = None,
+        on_failure: Optional[Callable[[], None]] = None,
+        **node_options: Any,
     ) -> None:
-        """``intra_process``: the container's bus when composed; ``node_options`` go to Node."""
+        """
+        ``intra_process``: the container's bus when composed; ``node_options`` go to Node.
+
+        ``on_failure``: called once when the bag cannot be written any more (standalone: ends the
+        spin); :attr:`failure` then holds the error line.
+        """
         super().__init__(NODE_NAME, **node_options)
         self._bus = intra_process
+        self._on_failure = on_failure
+        self.failure: Optional[str] = None
         declared = declare_table(self, TABLE)
         output = declared["output"] or default_output()
         # relative names resolve in the recorder's namespace, as the suite's own topics do
@@ -241,17 +263,20 @@ class BagRecorder(Node):
             if bag is None:
                 return
             log_time_ns = self.get_clock().now().nanoseconds
-            bag.write(topic, log_time_ns, data)
-            # Take what else is queued on this topic here: a round trip through the executor per
-            # message costs several times the write, and a recorder that falls behind by more than
-            # a publisher's history depth loses messages.
-            subscription = self._recorded[topic]
-            for _ in range(SUBSCRIPTION_DEPTH):
-                with subscription.handle:
-                    taken = subscription.handle.take_message(subscription.msg_type, True)
-                if taken is None:
-                    break
-                bag.write(topic, log_time_ns, taken[0])
+            try:
+                bag.write(topic, log_time_ns, data)
+                # Take what else is queued on this topic here: a round trip through the executor
+                # per message costs several times the write, and a recorder that falls behind by
+                # more than a publisher's history depth loses messages.
+                subscription = self._recorded[topic]
+                for _ in range(SUBSCRIPTION_DEPTH):
+                    with subscription.handle:
+                        taken = subscription.handle.take_message(subscription.msg_type, True)
+                    if taken is None:
+                        break
+                    bag.write(topic, log_time_ns, taken[0])
+            except BagWriteError as error:
+                self._write_failed(error)
 
         return receive
 
@@ -259,33 +284,75 @@ class BagRecorder(Node):
         bag = self._bag
         if bag is None:
             return
-        bag.flush_if_due()
+        try:
+            bag.flush_if_due()
+        except BagWriteError as error:
+            self._write_failed(error)
+            return
         if bag.messages_on_disk != self._last_logged_on_disk:
             self._last_logged_on_disk = bag.messages_on_disk
             self.get_logger().debug(
                 f"on disk: {bag.messages_on_disk} messages ({sum(bag.counts.values())} received)"
             )
 
+    def _write_failed(self, error: BagWriteError, closing: bool = False) -> None:
+        """Stop recording after a write error: one error line, then ``on_failure``."""
+        self._bag = None  # the writer closed the file; the callbacks now drop what arrives
+        self.failure = str(error)
+        self._report(self.failure, error=True)
+        if self._on_failure is not None and not closing:
+            self._on_failure()
+
+    def _report(self, line: str, error: bool = False) -> None:
+        if self.context.ok():
+            logger = self.get_logger()
+            (logger.error if error else logger.info)(line)
+        else:  # after SIGINT/SIGTERM the logger can no longer publish to /rosout
+            prefix = f"[{NODE_NAME}] " + ("error: " if error else "")
+            print(prefix + line, file=sys.stderr, flush=True)
+
     def close_bag(self) -> None:
         """Write the last chunk, the MCAP summary and metadata.yaml (idempotent)."""
         bag, self._bag = self._bag, None
         if bag is None:
             return
-        bag.close()
+        try:
+            bag.close()
+        except BagWriteError as error:
+            self._write_failed(error, closing=True)
+            return
         counts = ", ".join(f"{topic} {count}" for topic, count in bag.counts.items()) or "no topic"
-        summary = f"closed {bag.folder}: {sum(bag.counts.values())} messages ({counts})"
-        if self.context.ok():
-            self.get_logger().info(summary)
-        else:  # after SIGINT/SIGTERM the logger can no longer publish to /rosout
-            print(f"[{NODE_NAME}] {summary}", file=sys.stderr, flush=True)
+        self._report(f"closed {bag.folder}: {sum(bag.counts.values())} messages ({counts})")
 
     def destroy_node(self) -> None:
         self.close_bag()
         super().destroy_node()
 
 
+def _stop_spinning() -> None:
+    # run() installs a SIGINT/SIGTERM handler that ends the spin loop between callbacks, so the
+    # node is destroyed on a valid context, as after Ctrl-C
+    signal.raise_signal(signal.SIGTERM)
+
+
 def main(args: Optional[list[str]] = None) -> int:
-    return run(BagRecorder, args, name=NODE_NAME)
+    """
+    Record until SIGINT/SIGTERM.
+
+    Exit status 0; 1 for bad parameters; 2 (:data:`EXIT_WRITE_FAILED`) when the bag could not be
+    written (disk full): one error line says what is on disk and what to do.
+    """
+    created: list[BagRecorder] = []
+
+    def create() -> BagRecorder:
+        node = BagRecorder(on_failure=_stop_spinning)
+        created.append(node)
+        return node
+
+    code = run(create, args, name=NODE_NAME)
+    if code == 0 and created and created[0].failure is not None:
+        return EXIT_WRITE_FAILED
+    return code
 
 
 if __name__ == "__main__":

@@ -23,8 +23,9 @@ ROS-free: no rclpy import.
 from __future__ import annotations
 
 from collections.abc import Callable, Collection, Iterator, Sequence
-from contextlib import ExitStack
+from contextlib import ExitStack, suppress
 from dataclasses import dataclass
+import errno
 from io import BytesIO
 from pathlib import Path
 import sys
@@ -117,6 +118,20 @@ StorageReader = Union[McapReader, Sqlite3Reader]
 
 class BagReadError(ValueError):
     """A bag that cannot be read; the message is one line saying what is wrong and what to do."""
+
+
+class BagWriteError(RuntimeError):
+    """
+    Writing the bag failed (disk full, I/O error): the writer is closed, the file keeps its chunks.
+
+    The message is one line: the file, the error, the bytes and flushed messages on disk and what
+    to do. ``messages_on_disk`` counts the messages in chunks flushed before the error.
+    """
+
+    def __init__(self, message: str, messages_on_disk: int, bytes_on_disk: Optional[int]) -> None:
+        super().__init__(message)
+        self.messages_on_disk = messages_on_disk
+        self.bytes_on_disk = bytes_on_disk
 
 
 @dataclass(frozen=True)
@@ -413,6 +428,10 @@ class BagReader:
                 )
         return tuple(by_name[name] for name in sorted(by_name))
 
+    def connections(self) -> list[Connection]:
+        """Return the storage files' topics as rosbags Connections (definition, offered QoS)."""
+        return [c for storage in self._storages for c in storage.connections]
+
     def raw_messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         """
         Serialized messages of the given topics, storage file by file.
@@ -602,6 +621,7 @@ class BagWriter:
                 f"cannot create bag {self.folder}: it exists already; choose a new output folder"
             )
         self._writer = _Rosbag2Writer(self.folder, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.failure: Optional[BagWriteError] = None
         try:
             self._writer.open()
         except (WriterError, OSError) as error:
@@ -613,6 +633,43 @@ class BagWriter:
             raise ValueError(
                 f"cannot create bag {self.folder}: {reason}; choose a writable, new output folder"
             ) from None
+        storage = self._writer.storage
+        assert isinstance(storage, _FlushingMcapWriter)
+        self._file_writer = storage
+
+    def _failed(self, error: OSError) -> BagWriteError:
+        """
+        Close the file after a failed write without writing anything more; describe the failure.
+
+        Python's buffer still holds what did not reach the file: it is dropped (closing the file
+        normally would try to write it again and fail again). Every chunk flushed before stays
+        complete; a record cut off by the error is what a reader of the unfinished file skips.
+        """
+        storage, self._writer.storage = self._writer.storage, None
+        if storage is not None:
+            with suppress(Exception):
+                storage.bio.raw.close()  # type: ignore[attr-defined]
+        with suppress(OSError):
+            (self.folder / "metadata.yaml.tmp").unlink()
+        try:
+            size: Optional[int] = self.mcap_file.stat().st_size
+        except OSError:
+            size = None
+        on_disk = self._file_writer.messages_on_disk
+        received = sum(self.counts.values())
+        code = errno.errorcode.get(error.errno or 0, "")
+        reason = (error.strerror or _one_line(error)) + (f" [{code}]" if code else "")
+        written = "an unknown number of" if size is None else str(size)
+        self.failure = BagWriteError(
+            f"cannot write bag file {self.mcap_file}: {reason}; recording stopped: {written} "
+            f"bytes with {on_disk} complete messages are on disk and readable "
+            f"({received - on_disk} received messages lost); free space, then run "
+            f"`ccc_reindex {self.folder}` (python -m ccc_tools.reindex) to add metadata.yaml "
+            "and the MCAP summary",
+            on_disk,
+            size,
+        )
+        return self.failure
 
     @property
     def _storage(self) -> _FlushingMcapWriter:
@@ -628,25 +685,32 @@ class BagWriter:
     @property
     def messages_on_disk(self) -> int:
         """Messages in chunks already flushed to the file (what a SIGKILL now leaves readable)."""
-        return self._storage.messages_on_disk
+        return self._file_writer.messages_on_disk
 
     @property
     def messages_pending(self) -> int:
         """Messages held in memory in the chunk being built."""
-        return self._storage.messages_pending
+        return self._file_writer.messages_pending
 
     @property
     def topics(self) -> tuple[str, ...]:
         return tuple(self._connections)
 
     def add_topic(
-        self, topic: str, msgtype: str, *, type_hash: str = "", offered_qos: Sequence[Qos] = ()
+        self,
+        topic: str,
+        msgtype: str,
+        *,
+        type_hash: str = "",
+        offered_qos: Sequence[Qos] = (),
+        msgdef: str = "",
     ) -> None:
         """
         Declare a topic before writing to it.
 
         Type ``pkg/msg/Type``, RIHS01 hash of the publishers ('' = compute it from the Jazzy type
-        store), their offered QoS profiles (for ``metadata.yaml``).
+        store), their offered QoS profiles (for ``metadata.yaml``), the message definition to
+        store for a type the Jazzy type store does not know (with its ``type_hash``).
         """
         if topic in self._connections:
             raise ValueError(f"topic {topic} is already in bag {self.folder}; add each topic once")
@@ -655,10 +719,7 @@ class BagWriter:
             msgdef, _ = TYPESTORE.generate_msgdef(msgtype, ros_version=2)
             rihs01 = type_hash or TYPESTORE.hash_rihs01(msgtype)
         elif type_hash:
-            msgdef, rihs01 = (
-                "",
-                type_hash,
-            )  # rosbag2 also records types whose definition it cannot find
+            rihs01 = type_hash  # rosbag2 also records types whose definition it cannot find
         else:
             raise ValueError(
                 f"type {msgtype} of topic {topic} is not a ROS 2 Jazzy standard message; pass the "
@@ -681,25 +742,32 @@ class BagWriter:
         storage = self._storage
         if storage.messages_pending == 0:
             self._pending_since = self._clock()
-        self._writer.write(connection, int(log_time_ns), data)
-        self.counts[topic] += 1
-        if storage.messages_pending == 0:
-            return  # rosbags closed the chunk itself at its 1 MiB limit
-        if storage.chunk.bio.tell() >= self.chunk_size:
-            storage.close_chunk()
-        else:
-            self.flush_if_due()
+        try:
+            self._writer.write(connection, int(log_time_ns), data)
+            self.counts[topic] += 1
+            if storage.messages_pending == 0:
+                return  # rosbags closed the chunk itself at its 1 MiB limit
+            if storage.chunk.bio.tell() >= self.chunk_size:
+                storage.close_chunk()
+                return
+        except OSError as error:
+            raise self._failed(error) from None
+        self.flush_if_due()
 
     def flush_if_due(self) -> bool:
         """
         Write the pending chunk if its oldest message is ``flush_period`` old.
 
-        True if it did.
+        True if it did. Raises :class:`BagWriteError` (the writer is then closed) if the file
+        cannot be written, in every writing method.
         """
         storage = self._storage
         if storage.messages_pending and self._pending_since is not None:
             if self._clock() - self._pending_since >= self.flush_period:
-                storage.close_chunk()
+                try:
+                    storage.close_chunk()
+                except OSError as error:
+                    raise self._failed(error) from None
                 return True
         return False
 
@@ -707,12 +775,18 @@ class BagWriter:
         """Write the pending chunk (if it holds messages) and flush the file."""
         storage = self._storage
         if storage.messages_pending:
-            storage.close_chunk()
+            try:
+                storage.close_chunk()
+            except OSError as error:
+                raise self._failed(error) from None
 
     def close(self) -> None:
         """Write the last chunk, the MCAP summary and footer, and ``metadata.yaml``."""
         if self._writer.storage is not None:
-            self._writer.close()
+            try:
+                self._writer.close()
+            except OSError as error:
+                raise self._failed(error) from None
 
     def __enter__(self) -> BagWriter:
         return self
