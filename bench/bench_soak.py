@@ -46,12 +46,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
     bag = Path(tempfile.mkdtemp(prefix="ccc_soak_")) / "bag"
 
-    def driver() -> dict:
+    def status_of(name: str) -> dict:
         for array in reversed(list(arrays)):
             for status in array.status:
-                if status.name == "/stage_driver: stage":
-                    return {kv.key: kv.value for kv in status.values}
+                if status.name == name:
+                    return dict({kv.key: kv.value for kv in status.values}, message=status.message)
         return {}
+
+    def driver() -> dict:
+        return status_of("/stage_driver: stage")
 
     processes = start_suite(env=env, echo=False, record=str(bag))
     rows = []
@@ -69,6 +72,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 "late_fraction": late / max(samples, 1),
                 "skipped_ticks": int(now["skipped_ticks"]) - int(last["skipped_ticks"]),
                 "rss_kib": {p.name: rss_kib(p.popen.pid) for p in processes},
+                "driver": now.get("message"),
+                "controller": status_of("/ccc_controller: law").get("message"),
                 "loadavg": [round(x, 2) for x in os.getloadavg()],
             }
             rows.append(row)
@@ -79,7 +84,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         stop_all(processes)
         client.close()
     reader = BagReader(bag)
-    recorded = sum(1 for _ in reader.raw_messages(["/stage/position"]))
+    from geometry_msgs.msg import PointStamped
+    from rclpy.serialization import deserialize_message
+
+    raw = list(reader.raw_messages(["/stage/position"]))
+    recorded = len(raw)
+    # the driver stamps sample k at t_first + k / rate (skipped ticks leave no gap in k), so the
+    # stamps of the first and last recorded sample say how many lie between them
+    first, last = (deserialize_message(raw[i].data, PointStamped).header.stamp for i in (0, -1))
+    span_s = (last.sec - first.sec) + (last.nanosec - first.nanosec) * 1e-9
+    expected_between = round(span_s * 1000.0) + 1
     growth = {
         name: rows[-1]["rss_kib"][name] / max(rows[0]["rss_kib"][name], 1) - 1.0
         for name in rows[0]["rss_kib"]
@@ -89,6 +103,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "rss_growth_from_minute_1": growth,
         "positions_published_at_last_report": published,
         "positions_recorded": recorded,
+        "positions_between_first_and_last_recorded": expected_between,
+        "positions_lost_after_the_recorder_subscribed": expected_between - recorded,
     }
     print(json.dumps({k: v for k, v in result.items() if k != "minutes"}, indent=1))
     if args.json:

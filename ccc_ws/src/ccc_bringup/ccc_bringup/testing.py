@@ -193,6 +193,20 @@ def driver_output(d: dict) -> tuple[float, float]:
     return float(d["output_x"]), float(d["output_y"])
 
 
+def diagnostic_status(arrays: Sequence[Any], name: str) -> dict[str, Any]:
+    """
+    Return the newest status ``name`` (``/stage_driver: stage``) of collected DiagnosticArrays.
+
+    Its key/values, plus ``level`` and ``message``; {} when none has come yet.
+    """
+    for array in reversed(list(arrays)):
+        for status in array.status:
+            if status.name == name:
+                values = {kv.key: kv.value for kv in status.values}
+                return dict(values, level=status.level, message=status.message)
+    return {}
+
+
 def node_path(node: str) -> str:
     """
     Return the fully qualified name a node's parameter services hang under.
@@ -214,6 +228,7 @@ def wait_until(
 
 
 __all__ = [
+    "diagnostic_status",
     "DriverResponder",
     "driver_output",
     "GraphClient",

@@ -23,7 +23,14 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from ccc_bringup.suite import SUITE
-from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all, wait_until
+from ccc_bringup.testing import (
+    diagnostic_status,
+    GraphClient,
+    private_ros_env,
+    start_suite,
+    stop_all,
+    wait_until,
+)
 from ccc_common.qos import LATCHED, REFERENCE, STREAM
 
 pytestmark = pytest.mark.ros
@@ -36,12 +43,11 @@ def stamp(t_ns: int) -> TimeMsg:
 
 
 def controller_status(arrays) -> dict:
-    for array in reversed(list(arrays)):
-        for status in array.status:
-            if status.name == "/ccc_controller: law":
-                values = {kv.key: kv.value for kv in status.values}
-                return dict(values, level=status.level, message=status.message)
-    return {}
+    return diagnostic_status(arrays, "/ccc_controller: law")
+
+
+def driver_status(arrays) -> dict:
+    return diagnostic_status(arrays, "/stage_driver: stage")
 
 
 class FakeDriver:
@@ -204,13 +210,6 @@ def test_gains_beyond_the_stability_bound_trip_the_watchdog_and_the_output_goes_
     arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
     processes = start_suite(env=env, echo=False)
 
-    def driver_status() -> dict:
-        for array in reversed(list(arrays)):
-            for status in array.status:
-                if status.name == "/stage_driver: stage":
-                    return dict({kv.key: kv.value for kv in status.values}, level=status.level)
-        return {}
-
     try:
         wait_until(
             lambda: controller_status(arrays).get("message") == "controlling", 30.0, "controlling"
@@ -223,14 +222,16 @@ def test_gains_beyond_the_stability_bound_trip_the_watchdog_and_the_output_goes_
             "the divergence watchdog",
         )
         assert controller_status(arrays)["level"] == DiagnosticStatus.ERROR
-        wait_until(lambda: driver_status().get("state") == "stale", 5.0, "the driver going stale")
         wait_until(
-            lambda: (float(driver_status()["output_x"]), float(driver_status()["output_y"]))
-            == (0.0, 0.0),
+            lambda: driver_status(arrays).get("state") == "stale", 5.0, "the driver going stale"
+        )
+        wait_until(
+            lambda: (driver_status(arrays)["output_x"], driver_status(arrays)["output_y"])
+            == ("0.0", "0.0"),
             5.0,
             "the safe output",
         )
-        assert driver_status()["level"] == DiagnosticStatus.ERROR
+        assert driver_status(arrays)["level"] == DiagnosticStatus.ERROR
     finally:
         stop_all(processes)
         client.close()

@@ -20,7 +20,14 @@ import numpy as np
 import pytest
 
 from ccc_bringup.suite import SUITE
-from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all, wait_until
+from ccc_bringup.testing import (
+    diagnostic_status,
+    GraphClient,
+    private_ros_env,
+    start_suite,
+    stop_all,
+    wait_until,
+)
 from ccc_common.qos import RECORD
 from ccc_paths.presets import build_preset, PresetParams
 from ccc_tools import offline_experiment as experiment
@@ -51,6 +58,10 @@ def fake_daq(tmp_path: Path):
     server.wait(10)
 
 
+def driver_status(arrays) -> dict:
+    return diagnostic_status(arrays, "/stage_driver: stage")
+
+
 def last_write(writes: Path) -> list[float]:
     return json.loads(writes.read_text().strip().splitlines()[-1])["values"]
 
@@ -77,17 +88,9 @@ def test_a_daqmx_error_mid_run_is_a_latched_fault_with_safe_outputs(tmp_path, op
         overrides={"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address}},
     )
 
-    def driver_status() -> dict:
-        for array in reversed(list(arrays)):
-            for status in array.status:
-                if status.name == "/stage_driver: stage":
-                    values = {kv.key: kv.value for kv in status.values}
-                    return dict(values, level=status.level)
-        return {}
-
     try:
-        wait_until(lambda: driver_status().get("state") == "fault", 60.0, "the driver's fault")
-        status = driver_status()
+        wait_until(lambda: driver_status(arrays).get("state") == "fault", 60.0, "the fault")
+        status = driver_status(arrays)
         assert status["level"] == DiagnosticStatus.ERROR and fragment in status["fault"]
         wait_until(lambda: last_write(writes) == [0.0, 0.0], 10.0, "the safe value written")
     finally:
@@ -169,19 +172,12 @@ def test_a_killed_device_server_is_a_latched_fault_said_in_one_line(tmp_path):
         overrides={"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address}},
     )
 
-    def driver_status() -> dict:
-        for array in reversed(list(arrays)):
-            for status in array.status:
-                if status.name == "/stage_driver: stage":
-                    return dict({kv.key: kv.value for kv in status.values}, level=status.level)
-        return {}
-
     try:
-        wait_until(lambda: int(driver_status().get("samples", 0)) > 100, 30.0, "sampling")
+        wait_until(lambda: int(driver_status(arrays).get("samples", 0)) > 100, 30.0, "sampling")
         server.kill()
         server.wait(10)
-        wait_until(lambda: driver_status().get("state") == "fault", 15.0, "the driver's fault")
-        status = driver_status()
+        wait_until(lambda: driver_status(arrays).get("state") == "fault", 15.0, "the fault")
+        status = driver_status(arrays)
         assert status["level"] == DiagnosticStatus.ERROR
         assert "\n" not in status["fault"] and "nidaqmx" in status["fault"], status["fault"]
         assert all(p.popen.poll() is None for p in processes), "the driver must stay up"
