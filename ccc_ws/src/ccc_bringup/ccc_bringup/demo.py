@@ -150,6 +150,9 @@ def run_all_composed(
     if not verbose:  # as with --processes, the nodes' output only on request; warnings always
         for logger in ("bag_recorder", *(spec.executable for spec in SUITE)):
             set_logger_level(logger, LoggingSeverity.WARN)
+        # rclpy's LifecycleNode.destroy_node leaves its /rosout publisher registered, so the
+        # second run's stage_driver gets "Publisher already registered" (harmless: same name)
+        set_logger_level("rcl.logging_rosout", LoggingSeverity.ERROR)
     try:
         for preset, controller, duration, name in runs(presets, controllers):
             bag = fresh_bag(out, name)

@@ -261,9 +261,13 @@ def test_a_restarted_trajectory_publisher_does_not_step_the_reference():
             15.0,
             "the new path refused",
         )
-        status = controller_status(arrays)
-        assert status["level"] == DiagnosticStatus.WARN
-        assert "refused a new path" in status["message"]
+        # (under load a report in between may say something more urgent: wait for this one)
+        wait_until(
+            lambda: controller_status(arrays).get("level") == DiagnosticStatus.WARN
+            and "refused a new path" in controller_status(arrays).get("message", ""),
+            5.0,
+            "the WARN saying so",
+        )
         time.sleep(1.0)
         # the reference the law tracks moves on smoothly (the circle: ~5 nm per sample; a busy
         # controller answers the newest sample, so a few can be skipped: never a 35 um step)

@@ -11,23 +11,13 @@ import numpy as np
 import pytest
 
 from ccc_bringup.launcher import container_command
-from ccc_bringup.testing import GraphClient, private_ros_env, start_process, stop_all, wait_until
+from ccc_bringup.testing import start_process, wait_until
 from ccc_common.qos import RECORD, STREAM
 from ccc_paths.presets import build_preset, PresetParams
 from ccc_tools import offline_experiment as experiment
 
 pytestmark = pytest.mark.ros
 RATE = 1000.0
-
-
-@pytest.fixture
-def ros():
-    env = private_ros_env()
-    client = GraphClient(env)
-    processes = []
-    yield env, client, processes
-    stop_all(processes)
-    client.close()
 
 
 def start_container(env, processes, *arguments: str) -> None:

@@ -16,13 +16,7 @@ import numpy as np
 import pytest
 from rosgraph_msgs.msg import Clock
 
-from ccc_bringup.testing import (
-    GraphClient,
-    private_ros_env,
-    start_suite,
-    stop_all,
-    wait_until,
-)
+from ccc_bringup.testing import start_suite, wait_until
 from ccc_common import topics
 from ccc_common.qos import RECORD
 from ccc_tools import offline_experiment as experiment
@@ -45,16 +39,6 @@ def by_sample(messages: list, xy) -> dict[int, tuple[float, float]]:
         value = xy(msg)
         assert samples.setdefault(stamp_k(msg), value) == value, f"two values for a sample: {msg}"
     return samples
-
-
-@pytest.fixture
-def ros():
-    env = private_ros_env()
-    client = GraphClient(env)
-    processes = []
-    yield env, client, processes
-    stop_all(processes)
-    client.close()
 
 
 def test_two_namespaced_lockstep_suites_in_one_domain_do_not_cross_talk(ros):

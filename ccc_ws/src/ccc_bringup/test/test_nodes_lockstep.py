@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from std_msgs.msg import String
 
-from ccc_bringup.testing import GraphClient, private_ros_env, start_suite, stop_all, wait_until
+from ccc_bringup.testing import start_suite, wait_until
 from ccc_common.qos import LATCHED, RECORD
 from ccc_paths.path import SCORED_LABELS
 from ccc_paths.presets import build_preset, PresetParams
@@ -23,16 +23,6 @@ RATE = 1000.0
 
 def stamp_s(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-
-
-@pytest.fixture
-def ros():
-    env = private_ros_env()
-    client = GraphClient(env)
-    processes = []
-    yield env, client, processes
-    stop_all(processes)
-    client.close()
 
 
 def lockstep_suite(env, processes, preset: str, cross_coupling: bool, duration: float):

@@ -45,6 +45,7 @@ from ccc_controller.parameters import (
     TABLE,
     validate_controller_parameters,
 )
+from ccc_controller.watchdog import DivergenceWatchdog
 from ccc_paths.reference import NS_PER_S, ReferenceBuffer, sample_count, sample_times_ns
 from ccc_paths.reference_codec import path_span_from_description, reference_from_message
 
@@ -107,10 +108,9 @@ class ControllerNode(Node):
         self._new_path_chunks: dict[int, list[Any]] = {}
         self._last_measured: Optional[np.ndarray] = None
         self.position_limit = float(declared["position_limit"])
-        self.divergence_error = float(declared["divergence_error"])
-        self.saturation_samples = max(1, round(declared["saturation_time"] * self.control_rate))
-        self._saturated_run, self._run_max_error = 0, 0.0
-        self._run_low, self._run_high = np.zeros(2), np.zeros(2)
+        self.watchdog = DivergenceWatchdog(
+            declared["divergence_error"], round(declared["saturation_time"] * self.control_rate)
+        )
         self.fault: Optional[str] = None
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.measurement_timeout = float(declared["measurement_timeout"])
@@ -299,43 +299,13 @@ class ControllerNode(Node):
             self._setpoint_pub.publish(setpoint)
 
     def _diverging(self, out: Any) -> bool:
-        """
-        Watchdog: saturated for ``saturation_time``, banging across the range or far off.
-
-        Far off: an error beyond ``divergence_error`` during the saturated run. A loop whose gains
-        are beyond its stability bound bangs between the amplifier limits while its error grows;
-        holding a saturated command then only drives the stage harder.
-        """
+        """True while the watchdog's fault is latched (:mod:`ccc_controller.watchdog`)."""
         if self.fault:
             return True
-        error = max(
-            float(np.max(np.abs(out.error))), float(np.max(np.abs(out.contour.vector)))
-        )
-        command = np.reshape(out.command, 2)
-        if bool(np.any(out.saturated)):
-            self._saturated_run += 1
-            self._run_max_error = max(self._run_max_error, error)
-            self._run_low = np.minimum(self._run_low, command)
-            self._run_high = np.maximum(self._run_high, command)
-        else:
-            self._saturated_run, self._run_max_error = 0, 0.0
-            self._run_low, self._run_high = command.copy(), command.copy()
-        if self._saturated_run < self.saturation_samples:
+        reason = self.watchdog.update(out, self.law.config.u_min, self.law.config.u_max)
+        if reason is None:
             return False
-        span = float(np.max(self._run_high - self._run_low))
-        full_range = float(
-            np.min(np.asarray(self.law.config.u_max) - np.asarray(self.law.config.u_min))
-        )
-        chattering = span > 0.5 * full_range
-        if not chattering and self._run_max_error <= self.divergence_error:
-            return False  # e.g. at rest against the lower limit: saturated but harmless
-        error = self._run_max_error
-        self.fault = (
-            f"diverging: the command stayed saturated for {self._saturated_run} samples"
-            + (f", banging across {span:.3g} V" if chattering else "")
-            + f", error up to {error:.3g} m (divergence_error {self.divergence_error:g} m); "
-            "commands stopped, the driver ramps to its safe value; fix the gains, then ~/reset"
-        )
+        self.fault = reason
         self.counts["divergence_faults"] += 1
         self.get_logger().error(self.fault)
         self._publish_diagnostics()
@@ -345,7 +315,8 @@ class ControllerNode(Node):
         if not self.fault:
             response.success, response.message = False, "no fault is latched"
             return response
-        self.fault, self._saturated_run, self._run_max_error = None, 0, 0.0
+        self.fault = None
+        self.watchdog.reset()
         self.law.reset()
         response.success, response.message = True, "watchdog cleared, law state reset"
         return response

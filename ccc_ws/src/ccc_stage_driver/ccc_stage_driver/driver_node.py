@@ -260,12 +260,10 @@ class StageDriver(LifecycleNode):
         if backend is None:
             return
         dt = self.period_ns / NS_PER_S
-        safe = np.asarray(self.guard.config.safe_value, float)
         steps = 0
         try:
             while not self.guard.at_safe_value() and steps < MAX_RAMP_SAMPLES:
-                self.guard.output = self.guard._ramp_toward(safe, self.guard.config.ramp_rate * dt)
-                backend.write(self.guard.output)
+                backend.write(self.guard.ramp_to_safe(dt))
                 if backend.hardware_timed:
                     backend.wait_for_sample_clock()
                 elif self.mode == "realtime":

@@ -179,6 +179,11 @@ class CommandGuard:
         self._last_accept_time = None
         return None
 
+    def ramp_to_safe(self, dt: float) -> NDArray[np.float64]:
+        """One sample of the ramp to ``safe_value`` at ``ramp_rate`` (a stop, not a command)."""
+        self.output = self._ramp_toward(self.config.safe_value, self.config.ramp_rate * dt)
+        return self.output.copy()
+
     def at_safe_value(self) -> bool:
         return bool(np.array_equal(self.output, np.asarray(self.config.safe_value, float)))
 
