@@ -168,7 +168,9 @@ def run_all_composed(
                     last_shown[0] = time.monotonic()
                     show_progress(name, driver.k / rate, duration, reported)
                 if time.monotonic() - started > 30.0 + duration * RUN_TIMEOUT_FACTOR:
-                    raise RuntimeError(f"{name}: no progress past sample {driver.k}")
+                    raise RuntimeError(
+                        f"{name}: no progress past sample {driver.k}; {_stall_state(nodes)}"
+                    )
                 return driver.finished
 
             try:
@@ -184,6 +186,23 @@ def run_all_composed(
     finally:
         rclpy.try_shutdown()
     return bags
+
+
+def _stall_state(nodes: Sequence[Any]) -> str:
+    """What a stalled composed lockstep run waits for (the controller's view of it)."""
+    from rclpy.time import Time
+
+    controller = next(n for n in nodes if n.get_name() == "ccc_controller")
+    reference = controller.reference
+    samples = reference.samples
+    pending = controller._pending
+    pending_s = None if pending is None else Time.from_msg(pending.header.stamp).nanoseconds / 1e9
+    return (
+        f"controller: pending sample {pending_s}"
+        f", reference t0 {reference.t0_ns} ns, end {reference.end_ns} ns, "
+        f"{0 if samples is None else len(samples)} samples up to "
+        f"{None if samples is None else int(samples.t_ns[-1])} ns, counts {controller.counts}"
+    )
 
 
 def run_all(

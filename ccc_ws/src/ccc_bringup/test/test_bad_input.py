@@ -262,12 +262,19 @@ def test_a_restarted_trajectory_publisher_does_not_step_the_reference():
             "the new path refused",
         )
         # (under load a report in between may say something more urgent: wait for this one)
-        wait_until(
-            lambda: controller_status(arrays).get("level") == DiagnosticStatus.WARN
-            and "refused a new path" in controller_status(arrays).get("message", ""),
-            5.0,
-            "the WARN saying so",
-        )
+        seen = []
+
+        def warned() -> bool:
+            status = controller_status(arrays)
+            seen.append((status.get("level"), status.get("message")))
+            return status.get("level") == DiagnosticStatus.WARN and "refused a new path" in (
+                status.get("message") or ""
+            )
+
+        try:
+            wait_until(warned, 10.0, "the WARN saying so")
+        except TimeoutError as exc:
+            raise AssertionError(f"{exc}; the controller said instead: {sorted(set(seen))}")
         time.sleep(1.0)
         # the reference the law tracks moves on smoothly (the circle: ~5 nm per sample; a busy
         # controller answers the newest sample, so a few can be skipped: never a 35 um step)

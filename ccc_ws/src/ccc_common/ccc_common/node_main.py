@@ -146,6 +146,45 @@ def _serve_deadlines(timed: Sequence[Any]) -> Optional[int]:
     return earliest
 
 
+LATCHED_SWEEP_PERIOD_S = 0.25
+
+
+def latched_subscriptions(nodes: Sequence[Node]) -> list[Any]:
+    """The transient-local subscriptions of ``nodes`` (paths, references, configuration)."""
+    from rclpy.qos import DurabilityPolicy
+
+    return [
+        subscription
+        for node in nodes
+        for subscription in node.subscriptions
+        if subscription.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    ]
+
+
+def take_unread(subscriptions: Sequence[Any]) -> int:
+    """
+    Take and handle every message waiting in ``subscriptions`` that the executor was not told of.
+
+    rclpy's EventsExecutor learns of a message only from the rmw's new-message callback. With
+    rmw_fastrtps a transient-local burst that arrives while the callback is being installed
+    (a latched path matched as its subscriber is added to the executor) can leave messages in the
+    reader with no event for them: measured in 2 of 3 composed demo runs under load, 6 of 10
+    reference chunks and the path description unread after 75 s, and a lockstep run waiting for
+    them forever. Latched topics are published once, so nothing else would ever wake the
+    executor for them. Returns the number of messages handled.
+    """
+    handled = 0
+    for subscription in subscriptions:
+        while True:
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if not taken:
+                break
+            subscription.callback(taken[0])
+            handled += 1
+    return handled
+
+
 def spin_nodes(
     nodes: Sequence[Node],
     bus: Optional[IntraProcessBus] = None,
@@ -170,9 +209,14 @@ def spin_nodes(
     timed = [node for node in nodes if hasattr(node, "next_deadline_ns")]
     if timed:
         reduce_timer_slack()
+    latched = latched_subscriptions(nodes)
+    next_sweep = time.monotonic() + LATCHED_SWEEP_PERIOD_S
     try:
         context = nodes[0].context if nodes else None
         while (context.ok() if context else rclpy.ok()) and not (until and until()):
+            if latched and time.monotonic() > next_sweep:
+                next_sweep = time.monotonic() + LATCHED_SWEEP_PERIOD_S
+                take_unread(latched)
             next_deadline = _serve_deadlines(timed)
             drained = bus is not None and bus.pending()
             if drained:
