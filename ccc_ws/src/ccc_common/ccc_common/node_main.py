@@ -180,7 +180,8 @@ def take_unread(subscriptions: Sequence[Any]) -> int:
                 taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
             if not taken:
                 break
-            subscription.callback(taken[0])
+            message_only = subscription._callback_type == subscription.CallbackType.MessageOnly
+            subscription.callback(taken[0] if message_only else taken)
             handled += 1
     return handled
 
