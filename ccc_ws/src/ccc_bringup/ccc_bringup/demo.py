@@ -13,6 +13,9 @@ By default the four nodes of a run are composed in this process (:mod:`ccc_bring
 the same node classes, parameter files and topics, intra-process delivery), which is about 4x
 faster than one process per node (docs/performance.md); ``--processes`` starts them as separate
 processes as ``ccc_bringup`` does, with the same results.
+
+``--preset`` runs a scan (``raster``, ``spiral``, ``lissajous``) or one of the paper's presets,
+``--path-file`` a program (G-code or CSV, e.g. ``examples/lettering.ngc``) in the same way.
 """
 
 from __future__ import annotations
@@ -25,11 +28,11 @@ import shutil
 import sys
 import threading
 import time
-from typing import Any, Optional, Sequence
+from typing import Any, Optional, Sequence, Union
 
 from ccc_bringup.launcher import start_suite, stop_all
 from ccc_bringup.suite import SUITE
-from ccc_paths.presets import build_preset, PresetParams, PRESETS
+from ccc_paths.presets import build_path, PATH_PRESETS, PresetParams, PRESETS
 from ccc_tools.offline_experiment import CONTROLLERS
 
 RUN_TIMEOUT_FACTOR = 20.0  # a lockstep run slower than 1/20 of real time is stuck, not slow
@@ -75,11 +78,40 @@ class Progress:
         self._thread.join(timeout=2.0)
 
 
+#: A run's path: a preset or scan name, or a program file (G-code or CSV) for ``path_file``.
+PathChoice = Union[str, Path]
+
+
+def path_overrides(path: PathChoice) -> dict[str, Any]:
+    """The trajectory publisher's parameters that select ``path``."""
+    if isinstance(path, Path):
+        return {"path_file": str(path.resolve())}
+    return {"preset": path}
+
+
+def path_duration(path: PathChoice) -> float:
+    """The path's duration (s) as the trajectory publisher plans it from its shipped parameters."""
+    if not isinstance(path, Path):
+        return build_path(path).duration
+    from ccc_common.parameter_table import defaults
+    from ccc_paths.parameters import TABLE
+    from ccc_paths.program_path import load_source, source_from_parameters
+    from ccc_paths.toolpath import ProgramError
+
+    values = dict(defaults(TABLE), path_file=str(path))
+    try:
+        source = source_from_parameters(values)
+        sensor_range = PresetParams().sensor_range
+        return load_source(source, (0.0, 0.0), (sensor_range, sensor_range)).duration
+    except (ProgramError, ValueError) as error:
+        raise RuntimeError(f"cannot run {path}: {error}") from None
+
+
 def run_overrides(
-    preset: str, controller: str, rate: float, seed: int, duration: float, subscribers: int
+    path: PathChoice, controller: str, rate: float, seed: int, duration: float, subscribers: int
 ) -> dict[str, dict[str, Any]]:
     return {
-        "trajectory_publisher": {"preset": preset, "sample_rate": rate},
+        "trajectory_publisher": {**path_overrides(path), "sample_rate": rate},
         "ccc_controller": {"cross_coupling": controller == "pi+ccc", "control_rate": rate},
         # everyone who must see sample 0 is matched first (controller, recorder, progress), and
         # the start delay lets the recorder match the controller's topics as well
@@ -93,11 +125,12 @@ def run_overrides(
     }
 
 
-def runs(presets: Sequence[str], controllers: Sequence[str]):
-    for preset in presets:
-        duration = build_preset(preset, PresetParams()).duration
+def runs(paths: Sequence[PathChoice], controllers: Sequence[str]):
+    for path in paths:
+        duration = path_duration(path)
+        label = path.stem if isinstance(path, Path) else path
         for controller in controllers:
-            yield preset, controller, duration, run_name(preset, controller)
+            yield path, controller, duration, run_name(label, controller)
 
 
 def fresh_bag(out: Path, name: str) -> Path:
@@ -134,7 +167,7 @@ def run_all_composed(
     out: Path,
     rate: float,
     seed: int,
-    presets: Sequence[str],
+    presets: Sequence[PathChoice],
     controllers: Sequence[str],
     verbose: bool,
 ) -> list[Path]:
@@ -209,7 +242,7 @@ def run_all(
     out: Path,
     rate: float,
     seed: int,
-    presets: Sequence[str],
+    presets: Sequence[PathChoice],
     controllers: Sequence[str],
     verbose: bool,
 ) -> list[Path]:
@@ -270,7 +303,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     )
     parser.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     parser.add_argument(
-        "--preset", choices=PRESETS, action="append", help="only this preset (repeatable)"
+        "--preset",
+        choices=PATH_PRESETS,
+        action="append",
+        help="a preset or scan instead of the paper's two (repeatable)",
+    )
+    parser.add_argument(
+        "--path-file",
+        type=Path,
+        action="append",
+        help="a program (G-code .ngc/.gcode/.nc/.tap or CSV) instead (repeatable); placed and "
+        "planned with the trajectory publisher's shipped parameters",
     )
     parser.add_argument(
         "--controller", choices=CONTROLLERS, action="append", help="only this controller"
@@ -290,7 +333,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         f"ccc experiment through the nodes (lockstep, {args.rate:g} Hz, {how}, "
         f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']})"
     )
-    presets, controllers = args.preset or PRESETS, args.controller or CONTROLLERS
+    presets = [*(args.preset or ()), *(args.path_file or ())] or list(PRESETS)
+    controllers = args.controller or CONTROLLERS
     try:
         if args.processes:
             bags = run_all(

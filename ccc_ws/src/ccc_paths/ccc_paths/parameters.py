@@ -4,17 +4,28 @@ The trajectory publisher's parameter table and its mapping onto the presets (ROS
 
 :data:`TABLE` is the one declaration of every ``trajectory_publisher`` parameter (declarations,
 ``config/trajectory_publisher.yaml`` check and docs/interfaces.md come from it); the path defaults
-are those of :class:`ccc_paths.presets.PresetParams`.
+are those of :class:`ccc_paths.presets.PresetParams` and, for the scans (``raster_*``,
+``spiral_*``, ``lissajous_*``), of the dataclasses in :mod:`ccc_paths.scan`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+import dataclasses
 import math
 from typing import Any, Optional
 
 from ccc_common.parameter_table import ParameterSpec, ParameterTable, per_axis
-from ccc_paths.presets import PresetParams, PRESETS
+from ccc_paths.presets import PATH_PRESETS, PresetParams
+from ccc_paths.program_path import source_from_parameters
+from ccc_paths.scan import (
+    LissajousParams,
+    RasterParams,
+    SCAN_PARAMS,
+    ScanParams,
+    SCANS,
+    SpiralParams,
+)
 
 NODE_NAME = "trajectory_publisher"
 START_MODES = ("auto", "service")
@@ -77,13 +88,222 @@ _PRESET_FLOATS: ParameterTable = (
 )
 _PRESET_PAIRS = ("bias", "rest")
 
+# --- the scans (ccc_paths.scan): parameter <scan>_<field>; center, rest and approach_duration are
+# the presets' bias_x/y, rest_x/y and approach_duration.
+_RASTER, _SPIRAL, _LISSAJOUS = RasterParams(), SpiralParams(), LissajousParams()
+_SHARED_SCAN_FIELDS = ("center", "rest", "approach_duration", "sensor_range")
+_LENGTH = {"unit": "m", "low": 1e-9, "high": 50e-6}
+_SPEED = {"unit": "m/s", "low": 1e-9, "high": 1e-3}
+_ACCELERATION = {"unit": "m/s^2", "low": 1e-6, "high": 10.0}
+_LEAD = {"unit": "m", "low": 0.0, "high": 50e-6}
+_TOLERANCE = {"unit": "m", "low": 1e-12, "high": 1e-6}
+_ANGLE = {"unit": "rad", "low": -2 * math.pi, "high": 2 * math.pi}
+SCAN_TABLE: ParameterTable = (
+    ParameterSpec("raster_lines", _RASTER.lines, "raster: number of lines", low=1, high=10000),
+    ParameterSpec("raster_line_length", _RASTER.line_length, "raster: line length", **_LENGTH),
+    ParameterSpec(
+        "raster_line_spacing", _RASTER.line_spacing, "raster: distance between lines", **_LENGTH
+    ),
+    ParameterSpec(
+        "raster_speed", _RASTER.speed, "raster: speed on lines and turnarounds", **_SPEED
+    ),
+    ParameterSpec("raster_angle", _RASTER.angle, "raster: fast axis from the +x axis", **_ANGLE),
+    ParameterSpec(
+        "raster_max_acceleration",
+        _RASTER.max_acceleration,
+        "raster: bound on the turnarounds' v^2 / R",
+        **_ACCELERATION,
+    ),
+    ParameterSpec(
+        "raster_overscan",
+        _RASTER.overscan,
+        "raster: unscored straight run past both ends of each line",
+        **_LEAD,
+    ),
+    ParameterSpec(
+        "raster_lead_length",
+        _RASTER.lead_length,
+        "raster: lead-in and lead-out lines at scan speed (0: none)",
+        **_LEAD,
+    ),
+    ParameterSpec(
+        "spiral_outer_radius", _SPIRAL.outer_radius, "spiral: radius where it ends", **_LENGTH
+    ),
+    ParameterSpec(
+        "spiral_inner_radius", _SPIRAL.inner_radius, "spiral: radius where it starts", **_LENGTH
+    ),
+    ParameterSpec("spiral_pitch", _SPIRAL.pitch, "spiral: radial distance of turns", **_LENGTH),
+    ParameterSpec("spiral_speed", _SPIRAL.speed, "spiral: constant linear speed", **_SPEED),
+    ParameterSpec(
+        "spiral_direction",
+        _SPIRAL.direction,
+        "spiral: +1 counter-clockwise, -1 clockwise",
+        low=-1,
+        high=1,
+    ),
+    ParameterSpec(
+        "spiral_tolerance",
+        _SPIRAL.tolerance,
+        "spiral: largest distance of the true spiral from its arcs",
+        **_TOLERANCE,
+    ),
+    ParameterSpec(
+        "spiral_max_acceleration",
+        _SPIRAL.max_acceleration,
+        "spiral: bound on v^2 kappa at the inner radius",
+        **_ACCELERATION,
+    ),
+    ParameterSpec(
+        "spiral_lead_length",
+        _SPIRAL.lead_length,
+        "spiral: lead-in and lead-out lines at scan speed (0: none)",
+        **_LEAD,
+    ),
+    ParameterSpec(
+        "lissajous_amplitude_x", _LISSAJOUS.amplitude_x, "lissajous: x amplitude", **_LENGTH
+    ),
+    ParameterSpec(
+        "lissajous_amplitude_y", _LISSAJOUS.amplitude_y, "lissajous: y amplitude", **_LENGTH
+    ),
+    ParameterSpec(
+        "lissajous_frequency_x",
+        _LISSAJOUS.frequency_x,
+        "lissajous: x frequency (x : y a ratio of whole numbers <= 100)",
+        unit="Hz",
+        low=1e-3,
+        high=100.0,
+    ),
+    ParameterSpec(
+        "lissajous_frequency_y",
+        _LISSAJOUS.frequency_y,
+        "lissajous: y frequency",
+        unit="Hz",
+        low=1e-3,
+        high=100.0,
+    ),
+    ParameterSpec(
+        "lissajous_phase", _LISSAJOUS.phase, "lissajous: phase of x against y", **_ANGLE
+    ),
+    ParameterSpec(
+        "lissajous_periods",
+        _LISSAJOUS.periods,
+        "lissajous: whole periods 1 / gcd(fx, fy) of the pattern",
+        low=1,
+        high=1000,
+    ),
+    ParameterSpec(
+        "lissajous_tolerance",
+        _LISSAJOUS.tolerance,
+        "lissajous: largest distance of the true curve from its arcs",
+        **_TOLERANCE,
+    ),
+    ParameterSpec(
+        "lissajous_speed_tolerance",
+        _LISSAJOUS.speed_tolerance,
+        "lissajous: largest relative error of the arcs' speed",
+        low=1e-6,
+        high=0.05,
+    ),
+    ParameterSpec(
+        "lissajous_max_acceleration",
+        _LISSAJOUS.max_acceleration,
+        "lissajous: bound on the figure's peak acceleration",
+        **_ACCELERATION,
+    ),
+    ParameterSpec(
+        "lissajous_lead_length",
+        _LISSAJOUS.lead_length,
+        "lissajous: lead-in and lead-out lines at scan speed (0: none)",
+        **_LEAD,
+    ),
+)
+
+# --- a program file instead of a preset (ccc_paths.program_path): read, placed, range-checked
+# and feed-planned at start; placement and planner limits may change before a ~/start.
+_PATH_FORMATS = ("auto", "gcode", "csv")
+PROGRAM_TABLE: ParameterTable = (
+    ParameterSpec(
+        "path_file",
+        "",
+        "G-code (.ngc .gcode .nc .tap) or CSV (.csv) program run instead of the preset; "
+        "empty: the preset",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "path_format",
+        "auto",
+        "how path_file is read: auto (by its extension), gcode or csv",
+        choices=_PATH_FORMATS,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "path_scale",
+        1e-6,
+        "program placement: m on the stage per program mm (1e-6: a program mm is a um)",
+        unit="m/mm",
+        low=1e-12,
+        high=1e-3,
+    ),
+    *per_axis(
+        "path_offset",
+        25e-6,
+        "program placement: where the program origin lands on the stage",
+        **_XY_RANGE,
+    ),
+    ParameterSpec(
+        "path_rotation",
+        0.0,
+        "program placement: counter-clockwise rotation about the program origin",
+        unit="rad",
+        low=-2 * math.pi,
+        high=2 * math.pi,
+    ),
+    ParameterSpec(
+        "max_speed",
+        10e-6,
+        "feed planner: highest path speed (the speed of rapid moves and of the approach)",
+        unit="m/s",
+        low=1e-9,
+        high=1e-3,
+    ),
+    ParameterSpec(
+        "max_acceleration",
+        1e-4,
+        "feed planner: highest acceleration along the path and centripetal v^2 / R on arcs",
+        unit="m/s^2",
+        low=1e-9,
+        high=10.0,
+    ),
+    ParameterSpec(
+        "max_jerk",
+        1e-2,
+        "feed planner: highest jerk along the path",
+        unit="m/s^3",
+        low=1e-9,
+        high=1e4,
+    ),
+    ParameterSpec(
+        "contour_tolerance",
+        0.0,
+        "feed planner: junction deviation of a corner's speed (0: stop at every corner)",
+        unit="m",
+        low=0.0,
+        high=1e-6,
+    ),
+)
+
 TABLE: ParameterTable = (
-    ParameterSpec("preset", "line_circle", "which of the paper's paths to run", choices=PRESETS),
+    ParameterSpec(
+        "preset",
+        "line_circle",
+        "which path to run: one of the paper's or a scan",
+        choices=PATH_PRESETS,
+    ),
     *_PRESET_FLOATS,
     *per_axis(
         "bias",
         _DEFAULT.bias[0],
-        "circle centre, the bias point on the 0..50 um range",
+        "circle or scan centre, the bias point on the 0..50 um range",
         **_XY_RANGE,
     ),
     *per_axis(
@@ -103,6 +323,8 @@ TABLE: ParameterTable = (
         "speed profile of line and circle",
         choices=("constant", "smooth"),
     ),
+    *SCAN_TABLE,
+    *PROGRAM_TABLE,
     ParameterSpec(
         "start_mode",
         "auto",
@@ -150,6 +372,35 @@ def preset_params_from_parameters(values: Mapping[str, Any]) -> PresetParams:
     return PresetParams(**fields)
 
 
+def scan_params_from_parameters(name: str, values: Mapping[str, Any]) -> ScanParams:
+    """
+    Build (and thereby validate) scan ``name``'s parameters from the node's flat names.
+
+    Field f of the scan's dataclass is parameter ``<name>_f``; its center, rest and
+    approach_duration are the presets' bias_x/y, rest_x/y and approach_duration.
+    """
+    if name not in SCANS:
+        raise ValueError(f"unknown scan {name!r}; valid names are {SCANS}")
+    cls = SCAN_PARAMS[name]
+    fields: dict[str, Any] = {
+        "center": (float(values["bias_x"]), float(values["bias_y"])),
+        "rest": (float(values["rest_x"]), float(values["rest_y"])),
+        "approach_duration": float(values["approach_duration"]),
+    }
+    for field in dataclasses.fields(cls):
+        if field.name not in _SHARED_SCAN_FIELDS:
+            kind = type(field.default)
+            fields[field.name] = kind(values[f"{name}_{field.name}"])
+    return cls(**fields)  # type: ignore[no-any-return]
+
+
+def path_params_from_parameters(values: Mapping[str, Any]) -> PresetParams | ScanParams:
+    """The parameters of the selected ``preset``: PresetParams or its scan's dataclass."""
+    if values["preset"] in SCANS:
+        return scan_params_from_parameters(values["preset"], values)
+    return preset_params_from_parameters(values)
+
+
 def validate_parameters(values: Mapping[str, Any]) -> Optional[str]:
     for spec in PATH_TABLE:
         problem = spec.problem(values[spec.name])
@@ -157,6 +408,11 @@ def validate_parameters(values: Mapping[str, Any]) -> Optional[str]:
             return problem
     try:
         preset_params_from_parameters(values)
+        if values["preset"] in SCANS:
+            # Only the selected scan: the others may not fit around a bias chosen for this one.
+            scan_params_from_parameters(values["preset"], values)
+        if values.get("path_file"):
+            source_from_parameters(values)
     except (ValueError, TypeError) as exc:
         return str(exc)
     return None

@@ -12,6 +12,11 @@ A segment of duration T started at time t_i is traversed as
     s   = s(tau)         in [0, 1]     (normalised arc progress, given by the speed profile)
 
 so the path speed is |dP/ds| * (ds/dtau) / T  (m/s).
+
+Time laws s(tau) of a line or arc (its ``profile``): ``constant`` and ``smooth`` are closed forms
+(:func:`profile_progress`); ``planned`` is a feed-rate planner's jerk-limited speed profile held
+by the segment as a :class:`SpeedPlan` (piecewise-constant jerk along the arc length, exact
+piecewise polynomials; :mod:`ccc_paths.planner` makes them).
 """
 
 from __future__ import annotations
@@ -19,15 +24,26 @@ from __future__ import annotations
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 import math
-from typing import Any, ClassVar, get_args, Literal, Union
+from typing import Any, ClassVar, get_args, Literal, Optional, Union
 
 import numpy as np
 import numpy.typing as npt
 
 Profile = Literal["constant", "smooth"]
 PROFILES: tuple[str, ...] = get_args(Profile)
+#: The time law of a segment holding a SpeedPlan (not a preset profile: it needs the plan).
+PLANNED = "planned"
+SegmentProfile = Literal["constant", "smooth", "planned"]
+SEGMENT_PROFILES: tuple[str, ...] = get_args(SegmentProfile)
+#: Relative mismatch allowed between a SpeedPlan's integrated length/duration and its segment's
+#: (plus PLAN_LENGTH_FLOOR m: rounding of a plan cut from a longer one, on a pm-short segment).
+PLAN_TOLERANCE = 1e-9
+PLAN_LENGTH_FLOOR = 1e-15
 DEFAULT_RAMP_FRACTION = 0.2
-SCORED_LABELS = ("line", "circle")
+#: Segment labels scored as contour: the presets' "line" and "circle", a program's feed moves
+#: ("contour", G1/G2/G3) and a scan's lines ("scan"); approach, "rapid" (G0), "turnaround" and
+#: "dwell" segments are run but not scored.
+SCORED_LABELS = ("line", "circle", "contour", "scan")
 PATH_FORMAT = "ccc_path/1"
 CONTINUITY_TOLERANCE = 1e-12  # m: positions of consecutive segments must meet this closely
 
@@ -72,8 +88,8 @@ def _check_label(label: Any, kind: str) -> None:
 
 
 def _check_profile(profile: Any, ramp_fraction: Any, what: str) -> float:
-    if profile not in PROFILES:
-        raise ValueError(f"{what}: profile must be one of {PROFILES}, got {profile!r}")
+    if profile not in SEGMENT_PROFILES:
+        raise ValueError(f"{what}: profile must be one of {SEGMENT_PROFILES}, got {profile!r}")
     ramp = finite_number(ramp_fraction, f"{what}: ramp_fraction")
     if not 0.0 < ramp <= 0.5:
         raise ValueError(
@@ -134,20 +150,197 @@ def profile_progress(
 
 
 @dataclass(frozen=True)
+class SpeedPlan:
+    """
+    A segment's planned speed along its arc length: pieces of constant jerk (an S-curve).
+
+    From the entry state (arc length s = 0, speed v = entry_speed m/s, acceleration along the path
+    a = entry_acceleration m/s^2), piece k lasts T_k s with constant jerk j_k m/s^3; with
+    dt = t - t_k in [0, T_k] (t_k = T_0 + ... + T_(k-1)):
+
+        a(t) = a_k + j_k dt                                        (m/s^2)
+        v(t) = v_k + a_k dt + j_k dt^2 / 2                         (m/s)
+        s(t) = s_k + v_k dt + a_k dt^2 / 2 + j_k dt^3 / 6          (m)
+
+    and piece k + 1 starts from the end state of piece k. The speed never goes negative (checked,
+    to a relative 1e-9 of the peak speed), so s(t) is monotonic. A segment with profile
+    "planned" maps it to its normalised progress with A = s(T), the plan's length:
+
+        s(tau) = s(tau T) / A,  ds/dtau = v T / A,  d2s/dtau2 = a T^2 / A.
+    """
+
+    entry_speed: float
+    pieces: tuple[tuple[float, float], ...]
+    entry_acceleration: float = 0.0
+
+    def __post_init__(self) -> None:
+        speed = finite_number(self.entry_speed, "SpeedPlan: entry_speed (m/s)")
+        if speed < 0.0:
+            raise ValueError(f"SpeedPlan: entry_speed must be >= 0 m/s, got {speed!r}")
+        acceleration = finite_number(
+            self.entry_acceleration, "SpeedPlan: entry_acceleration (m/s^2)"
+        )
+        try:
+            raw = list(self.pieces)
+        except TypeError:
+            raise ValueError(
+                "SpeedPlan: pieces must be a list of (duration s, jerk m/s^3), got "
+                f"{self.pieces!r}"
+            ) from None
+        if not raw:
+            raise ValueError("SpeedPlan: pieces must not be empty")
+        pieces = []
+        for k, piece in enumerate(raw):
+            what = f"SpeedPlan: piece {k}"
+            try:
+                duration, jerk = piece
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"{what} must be a pair (duration s, jerk m/s^3), got {piece!r}"
+                ) from None
+            pieces.append(
+                (
+                    positive_number(duration, f"{what}: duration (s)"),
+                    finite_number(jerk, f"{what}: jerk (m/s^3)"),
+                )
+            )
+        object.__setattr__(self, "entry_speed", speed)
+        object.__setattr__(self, "entry_acceleration", acceleration)
+        object.__setattr__(self, "pieces", tuple(pieces))
+        t, s, v, a = [0.0], [0.0], [speed], [acceleration]
+        lowest = peak = speed
+        for duration, jerk in pieces:
+            t0, s0, v0, a0 = t[-1], s[-1], v[-1], a[-1]
+            t.append(t0 + duration)
+            s.append(s0 + v0 * duration + a0 * duration**2 / 2 + jerk * duration**3 / 6)
+            v.append(v0 + a0 * duration + jerk * duration**2 / 2)
+            a.append(a0 + jerk * duration)
+            lowest, peak = min(lowest, v[-1]), max(peak, abs(v[-1]))
+            # The speed is a parabola in dt: its vertex may lie inside the piece.
+            if jerk != 0.0 and 0.0 < -a0 / jerk < duration:
+                lowest = min(lowest, v0 - a0**2 / (2.0 * jerk))
+        if lowest < -PLAN_TOLERANCE * peak:
+            raise ValueError(
+                f"SpeedPlan: the speed goes negative ({lowest!r} m/s); a plan moves forward only"
+            )
+        if not s[-1] > 0.0:
+            raise ValueError(f"SpeedPlan: the plan covers no distance (s(T) = {s[-1]!r} m)")
+        object.__setattr__(self, "_table", (np.array(t), np.array(s), np.array(v), np.array(a)))
+
+    @property
+    def duration(self) -> float:
+        """Sum of the piece durations (s)."""
+        return float(self._table[0][-1])  # type: ignore[attr-defined]
+
+    @property
+    def length(self) -> float:
+        """Arc length covered s(T) (m)."""
+        return float(self._table[1][-1])  # type: ignore[attr-defined]
+
+    @property
+    def exit_speed(self) -> float:
+        """v(T) (m/s)."""
+        return float(self._table[2][-1])  # type: ignore[attr-defined]
+
+    @property
+    def exit_acceleration(self) -> float:
+        """a(T) (m/s^2)."""
+        return float(self._table[3][-1])  # type: ignore[attr-defined]
+
+    def boundaries(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Piece start times t_k (s), s_k (m), v_k (m/s), a_k (m/s^2), shape (K + 1,) each."""
+        table = self._table  # type: ignore[attr-defined]
+        return table[0].copy(), table[1].copy(), table[2].copy(), table[3].copy()
+
+    def evaluate(self, t: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Arc length s (m), v (m/s), a (m/s^2), jerk (m/s^3) at local times t (s) in [0, T]."""
+        _, jerk, position, speed, acceleration = _plan_pieces(self, t)
+        return position, speed, acceleration, jerk
+
+    def to_dict(self) -> dict[str, Any]:
+        """{"entry_speed", "entry_acceleration", "pieces": [[duration, jerk], ...]}."""
+        return {
+            "entry_speed": self.entry_speed,
+            "entry_acceleration": self.entry_acceleration,
+            "pieces": [list(piece) for piece in self.pieces],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, what: str = "plan") -> SpeedPlan:
+        """Inverse of to_dict; ValueError naming the wrong field."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{what} must be a mapping, got {type(data).__name__}")
+        allowed = {"entry_speed", "entry_acceleration", "pieces"}
+        unknown = sorted(set(data) - allowed)
+        if unknown:
+            raise ValueError(f"{what}: unknown field(s) {unknown}; allowed: {sorted(allowed)}")
+        missing = [name for name in ("entry_speed", "pieces") if name not in data]
+        if missing:
+            raise ValueError(f"{what}: missing field(s) {missing}")
+        pieces = data["pieces"]
+        if not isinstance(pieces, Sequence) or isinstance(pieces, (str, bytes)):
+            raise ValueError(f"{what}: field 'pieces' must be a list of [duration s, jerk m/s^3]")
+        return cls(
+            entry_speed=data["entry_speed"],
+            pieces=tuple(tuple(piece) for piece in pieces),  # type: ignore[arg-type]
+            entry_acceleration=data.get("entry_acceleration", 0.0),
+        )
+
+
+def _plan_pieces(
+    plan: SpeedPlan, t: npt.ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(t, jerk, s, v, a) of one plan at local times t (s), clipped to [0, T]."""
+    starts, s0, v0, a0 = plan._table  # type: ignore[attr-defined]
+    times = np.clip(np.asarray(t, dtype=float), 0.0, starts[-1])
+    piece = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(plan.pieces) - 1)
+    jerk = np.array([j for _, j in plan.pieces])[piece]
+    dt = times - starts[piece]
+    acceleration = a0[piece] + jerk * dt
+    speed = v0[piece] + a0[piece] * dt + jerk * dt**2 / 2
+    position = s0[piece] + v0[piece] * dt + a0[piece] * dt**2 / 2 + jerk * dt**3 / 6
+    return times, jerk, position, speed, acceleration
+
+
+def _check_plan(
+    plan: Any, profile: str, duration: float, length: float, what: str
+) -> Optional[SpeedPlan]:
+    if profile != PLANNED:
+        if plan is not None:
+            raise ValueError(f"{what}: a plan needs profile {PLANNED!r}, got profile {profile!r}")
+        return None
+    if isinstance(plan, Mapping):
+        plan = SpeedPlan.from_dict(plan, f"{what}: plan")
+    if not isinstance(plan, SpeedPlan):
+        raise ValueError(f"{what}: profile {PLANNED!r} needs a SpeedPlan, got {plan!r}")
+    if abs(plan.duration - duration) > PLAN_TOLERANCE * duration:
+        raise ValueError(
+            f"{what}: the plan lasts {plan.duration!r} s but the segment {duration!r} s"
+        )
+    if abs(plan.length - length) > PLAN_TOLERANCE * length + PLAN_LENGTH_FLOOR:
+        raise ValueError(
+            f"{what}: the plan covers {plan.length!r} m but the segment is {length!r} m long"
+        )
+    return plan
+
+
+@dataclass(frozen=True)
 class LineSegment:
     """
     Straight line P(s) = start + s (end - start), s = s(tau) from the speed profile (m).
 
     Velocity dP/dt = (end - start) (ds/dtau) / T, acceleration (end - start) (d2s/dtau2) / T^2;
-    tangent (end - start) / |end - start|, curvature 0.
+    tangent (end - start) / |end - start|, curvature 0. ``plan``: the SpeedPlan of profile
+    "planned" (None otherwise).
     """
 
     start: Point
     end: Point
     duration: float
     label: str
-    profile: Profile = "constant"
+    profile: SegmentProfile = "constant"
     ramp_fraction: float = DEFAULT_RAMP_FRACTION
+    plan: Optional[SpeedPlan] = None
 
     kind: ClassVar[str] = "line"
 
@@ -167,6 +360,9 @@ class LineSegment:
                 f"{what}: start and end coincide at {self.start}; use a DwellSegment to hold a "
                 "point"
             )
+        object.__setattr__(
+            self, "plan", _check_plan(self.plan, self.profile, self.duration, self.length, what)
+        )
 
     @property
     def start_point(self) -> Point:
@@ -190,7 +386,8 @@ class ArcSegment:
     sweep > 0 runs counter-clockwise; |sweep| may exceed 2 pi (4 full circles: sweep = 8 pi).
     Velocity dP/dt = radius sweep (ds/dtau) / T (-sin phi, cos phi); acceleration radius [sweep
     (d2s/dtau2) / T^2 (-sin phi, cos phi) - (sweep (ds/dtau) / T)^2 (cos phi, sin phi)]; tangent
-    sign(sweep) (-sin phi, cos phi); signed curvature sign(sweep) / radius (1/m).
+    sign(sweep) (-sin phi, cos phi); signed curvature sign(sweep) / radius (1/m). ``plan``: the
+    SpeedPlan of profile "planned" (None otherwise), over the arc length radius |sweep|.
     """
 
     center: Point
@@ -199,8 +396,9 @@ class ArcSegment:
     sweep: float
     duration: float
     label: str
-    profile: Profile = "constant"
+    profile: SegmentProfile = "constant"
     ramp_fraction: float = DEFAULT_RAMP_FRACTION
+    plan: Optional[SpeedPlan] = None
 
     kind: ClassVar[str] = "arc"
 
@@ -223,6 +421,9 @@ class ArcSegment:
             raise ValueError(
                 f"{what}: sweep must be non-zero (> 0 counter-clockwise, < 0 clockwise)"
             )
+        object.__setattr__(
+            self, "plan", _check_plan(self.plan, self.profile, self.duration, self.length, what)
+        )
 
     def point_at_angle(self, angle: float) -> Point:
         """Center + radius (cos angle, sin angle) (m)."""
@@ -238,6 +439,11 @@ class ArcSegment:
     @property
     def end_point(self) -> Point:
         return self.point_at_angle(self.start_angle + self.sweep)
+
+    @property
+    def length(self) -> float:
+        """Arc length radius |sweep| (m)."""
+        return self.radius * abs(self.sweep)
 
     @property
     def is_full_circle(self) -> bool:
@@ -384,6 +590,11 @@ class ContourPath:
         moving = [
             i for i, segment in enumerate(self._segments) if not isinstance(segment, DwellSegment)
         ]
+        # A dwell borrows the tangent of the next moving segment (else the previous one): found by
+        # bisection, so a program with many dwells is not quadratic in its length.
+        moving_index = np.asarray(moving, dtype=np.int64)
+        self._planned = np.zeros(count, dtype=bool)
+        plan_tables: list[tuple[int, SpeedPlan]] = []
         for index, segment in enumerate(self._segments):
             if isinstance(segment, LineSegment):
                 self._kind[index] = _KIND_LINE
@@ -399,17 +610,79 @@ class ContourPath:
             else:
                 self._kind[index] = _KIND_DWELL
                 self._origin[index] = segment.point
-                following = [i for i in moving if i > index]
-                if following:
-                    entry = self._segments[following[0]]
+                after = int(np.searchsorted(moving_index, index, side="right"))
+                if after < len(moving):
+                    entry = self._segments[moving[after]]
                     self._fixed_tangent[index] = _entry_tangent(entry)  # type: ignore[arg-type]
                 else:
-                    preceding = [i for i in moving if i < index]
-                    exit_ = self._segments[preceding[-1]]
+                    exit_ = self._segments[moving[-1]]
                     self._fixed_tangent[index] = _exit_tangent(exit_)  # type: ignore[arg-type]
             if not isinstance(segment, DwellSegment):
                 self._smooth[index] = segment.profile == "smooth"
                 self._ramp[index] = segment.ramp_fraction
+                if segment.plan is not None:
+                    self._planned[index] = True
+                    plan_tables.append((index, segment.plan))
+        self._build_plan_tables(plan_tables)
+
+    def _build_plan_tables(self, plans: Sequence[tuple[int, SpeedPlan]]) -> None:
+        """
+        All planned segments' pieces in one sorted table, so sample() finds them by bisection.
+
+        Piece k of segment i has the key i + t_k / T_i (in [i, i + 1)); a sample of segment i at
+        normalised time tau has the key i + tau, so one searchsorted finds every sample's piece.
+        """
+        count = len(self._segments)
+        self._plan_first = np.zeros(count, dtype=np.int64)
+        self._plan_last = np.zeros(count, dtype=np.int64)
+        self._plan_length = np.ones(count)
+        keys, starts, durations, jerks, s0, v0, a0 = ([] for _ in range(7))
+        total = 0
+        for index, plan in plans:
+            t, s, v, a = plan.boundaries()
+            pieces = len(plan.pieces)
+            self._plan_first[index] = total
+            self._plan_last[index] = total + pieces - 1
+            self._plan_length[index] = plan.length
+            total += pieces
+            keys.append(index + t[:-1] / self._duration[index])
+            starts.append(t[:-1])
+            durations.append(np.diff(t))
+            jerks.append(np.array([j for _, j in plan.pieces]))
+            s0.append(s[:-1])
+            v0.append(v[:-1])
+            a0.append(a[:-1])
+
+        def joined(parts: list[FloatArray]) -> FloatArray:
+            return np.concatenate(parts) if parts else np.zeros(0)
+
+        self._piece_key = joined(keys)
+        self._piece_start = joined(starts)
+        self._piece_duration = joined(durations)
+        self._piece_jerk = joined(jerks)
+        self._piece_s = joined(s0)
+        self._piece_v = joined(v0)
+        self._piece_a = joined(a0)
+
+    def _planned_progress(
+        self, index: npt.NDArray[np.int64], tau: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """s(tau), ds/dtau, d2s/dtau2 of planned segments (SpeedPlan: s = s(tau T) / A)."""
+        tau = np.clip(tau, 0.0, 1.0)
+        piece = np.searchsorted(self._piece_key, index + tau, side="right") - 1
+        piece = np.clip(piece, self._plan_first[index], self._plan_last[index])
+        duration = self._duration[index]
+        dt = np.clip(tau * duration - self._piece_start[piece], 0.0, self._piece_duration[piece])
+        jerk, a0, v0 = self._piece_jerk[piece], self._piece_a[piece], self._piece_v[piece]
+        acceleration = a0 + jerk * dt
+        speed = v0 + a0 * dt + jerk * dt**2 / 2
+        arc = self._piece_s[piece] + v0 * dt + a0 * dt**2 / 2 + jerk * dt**3 / 6
+        length = self._plan_length[index]
+        return (
+            np.clip(arc / length, 0.0, 1.0),
+            speed * duration / length,
+            acceleration * duration**2 / length,
+        )
 
     @property
     def segments(self) -> tuple[Segment, ...]:
@@ -470,6 +743,11 @@ class ContourPath:
         if smooth.size:
             s[smooth], ds[smooth], dds[smooth] = profile_progress(
                 tau[smooth], "smooth", self._ramp[index[smooth]]
+            )
+        planned = np.flatnonzero(self._planned[index])
+        if planned.size:
+            s[planned], ds[planned], dds[planned] = self._planned_progress(
+                index[planned], tau[planned]
             )
         inside = (times >= self._t0) & (times <= self._segment_times[-1])
         speed_scale = np.where(inside, ds / duration, 0.0)  # ds/dt (1/s)
@@ -564,7 +842,9 @@ class ContourPath:
 
         Each segment has "kind" ("line" | "arc" | "dwell"), "label", "duration" and "profile", plus
         line: "ramp_fraction", "start", "end"; arc: "ramp_fraction", "center", "radius",
-        "start_angle", "sweep"; dwell: "point". Points are [x, y] lists in m.
+        "start_angle", "sweep"; dwell: "point". Points are [x, y] lists in m. A line or arc of
+        profile "planned" also has "plan": {"entry_speed" m/s, "entry_acceleration" m/s^2,
+        "pieces": [[duration s, jerk m/s^3], ...]} (SpeedPlan.to_dict).
         """
         return {
             "format": PATH_FORMAT,
@@ -648,12 +928,14 @@ def _segment_to_dict(segment: Segment) -> dict[str, Any]:
         "duration": segment.duration,
         "profile": segment.profile,
     }
+    planned = {} if getattr(segment, "plan", None) is None else {"plan": segment.plan.to_dict()}
     if isinstance(segment, LineSegment):
         return {
             **common,
             "ramp_fraction": segment.ramp_fraction,
             "start": list(segment.start),
             "end": list(segment.end),
+            **planned,
         }
     if isinstance(segment, ArcSegment):
         return {
@@ -663,6 +945,7 @@ def _segment_to_dict(segment: Segment) -> dict[str, Any]:
             "radius": segment.radius,
             "start_angle": segment.start_angle,
             "sweep": segment.sweep,
+            **planned,
         }
     return {**common, "point": list(segment.point)}
 
@@ -672,7 +955,11 @@ _REQUIRED_FIELDS = {
     "arc": ("label", "duration", "profile", "center", "radius", "start_angle", "sweep"),
     "dwell": ("label", "duration", "point"),
 }
-_OPTIONAL_FIELDS = {"line": ("ramp_fraction",), "arc": ("ramp_fraction",), "dwell": ("profile",)}
+_OPTIONAL_FIELDS = {
+    "line": ("ramp_fraction", "plan"),
+    "arc": ("ramp_fraction", "plan"),
+    "dwell": ("profile",),
+}
 _POINT_FIELDS = ("start", "end", "center", "point")
 _NUMBER_FIELDS = ("duration", "radius", "start_angle", "sweep", "ramp_fraction")
 
@@ -703,6 +990,8 @@ def _segment_from_dict(raw: Any, index: int) -> Segment:
             fields[name] = point_pair(value, f"{where}: field {name!r}")
         elif name in _NUMBER_FIELDS:
             fields[name] = finite_number(value, f"{where}: field {name!r}")
+        elif name == "plan":
+            fields[name] = SpeedPlan.from_dict(value, f"{where}: field 'plan'")
         else:
             fields[name] = value
     if kind == "dwell":

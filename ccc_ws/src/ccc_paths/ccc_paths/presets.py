@@ -8,6 +8,9 @@ A 45 deg line for 2 s, then 4 circles of 800 nm diameter at 1 Hz, entered with a
 Every preset is, in order: ``approach`` (smooth line from the rest point to the line's start; not
 scored), ``settle`` (dwell at the line's start; not scored), ``line``, ``circle`` (the scored
 labels, path.SCORED_LABELS). How the paper's open points are read is in docs/paths.md.
+
+The scans of ccc_paths.scan (raster, spiral, lissajous) are registered beside them:
+PATH_PRESETS lists every name and build_path builds any of them.
 """
 
 from __future__ import annotations
@@ -30,8 +33,12 @@ from ccc_paths.path import (
     Profile,
     PROFILES,
 )
+from ccc_paths.scan import build_scan, ScanParams, SCANS
 
 PRESETS = ("line_circle", "tangent_circle")
+#: Every path the trajectory publisher builds by name: the paper's PRESETS, then the scans of
+#: scanning-probe microscopy (ccc_paths.scan: raster, spiral, lissajous).
+PATH_PRESETS = PRESETS + SCANS
 
 
 @dataclass(frozen=True)
@@ -233,3 +240,25 @@ def build_preset(name: str, params: PresetParams = PresetParams(), t0: float = 0
     )
     settle = DwellSegment(point=line.start, duration=params.settle_duration, label="settle")
     return ContourPath([approach, settle, line, circle], t0)
+
+
+def build_path(
+    name: str, params: PresetParams | ScanParams | None = None, t0: float = 0.0
+) -> ContourPath:
+    """
+    The path ``name`` (one of PATH_PRESETS) started at absolute time t0 (s).
+
+    A paper preset takes PresetParams (build_preset), a scan its scan dataclass
+    (scan.build_scan); None means the defaults.
+    """
+    if name in SCANS:
+        if isinstance(params, PresetParams):
+            raise ValueError(f"{name} is a scan: give its scan parameters, not PresetParams")
+        return build_scan(name, params, t0)
+    if name not in PRESETS:
+        raise ValueError(f"unknown path {name!r}; valid names are {PATH_PRESETS}")
+    if params is None:
+        params = PresetParams()
+    if not isinstance(params, PresetParams):
+        raise ValueError(f"{name} needs PresetParams, got {type(params).__name__}")
+    return build_preset(name, params, t0)

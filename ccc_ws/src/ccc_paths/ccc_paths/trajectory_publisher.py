@@ -1,6 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-``trajectory_publisher``: plans one of the paper's paths and publishes it (docs/interfaces.md).
+``trajectory_publisher``: plans a preset path or a program file and publishes it.
+
+Topics and parameters: docs/interfaces.md. With ``path_file`` set, the program (G-code or CSV)
+is read, placed (``path_scale``, ``path_offset_x/_y``, ``path_rotation``), checked against the
+sensor range and feed-planned (``max_speed``, ``max_acceleration``, ``max_jerk``,
+``contour_tolerance``) when the node is created (ccc_paths.program_path): a program that cannot
+run stops the node with one error line naming file:line:column, before anything is published.
 
 - ``/ccc/path`` (nav_msgs/Path, latched): the whole path at the control rate, for RViz and reports;
 - ``/ccc/path_description`` (std_msgs/String JSON, latched): exact geometry, preset and parameters;
@@ -18,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 from typing import Any, Optional
 
@@ -33,13 +40,14 @@ from ccc_common.parameter_table import names
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_paths.parameters import (
     NODE_NAME,
+    path_params_from_parameters,
     PATH_TABLE,
-    preset_params_from_parameters,
     TABLE,
     validate_parameters,
 )
 from ccc_paths.path import ContourPath
-from ccc_paths.presets import build_preset, PresetParams
+from ccc_paths.presets import build_path, PresetParams
+from ccc_paths.program_path import load_source, ProgramSource, source_from_parameters
 from ccc_paths.reference import (
     NS_PER_S,
     Reference,
@@ -48,10 +56,19 @@ from ccc_paths.reference import (
     sample_times_ns,
 )
 from ccc_paths.reference_codec import path_message, reference_chunk_message
+from ccc_paths.scan import ScanParams
+
+
+#: m: the sensor range 0..50 um per axis; a program must stay inside it.
+_SENSOR_RANGE = PresetParams().sensor_range
 
 
 def path_description(
-    path: ContourPath, t0_ns: int, preset: str, params: PresetParams, sample_rate: float
+    path: ContourPath,
+    t0_ns: int,
+    preset: str,
+    params: PresetParams | ScanParams | ProgramSource,
+    sample_rate: float,
 ) -> str:
     """
     ``/ccc/path_description``.
@@ -84,6 +101,14 @@ class TrajectoryPublisher(Node):
         if reason:
             raise ValueError(f"invalid trajectory_publisher parameters: {reason}")
         install_validated_parameters(self, PATH_TABLE, validate_parameters, lambda _: None)
+        self._path_file = str(values["path_file"])
+        self._path_format = str(values["path_format"])
+        self._program: Optional[tuple[ProgramSource, ContourPath]] = None
+        if self._path_file:
+            try:
+                self._program_path(values)
+            except ValueError as error:  # ProgramError names file:line:column
+                raise ValueError(f"cannot run path_file: {error}") from None
 
         self._path_pub = self.create_publisher(PathMsg, topics.PATH, qos.LATCHED)
         self._description_pub = self.create_publisher(String, topics.PATH_DESCRIPTION, qos.LATCHED)
@@ -95,17 +120,34 @@ class TrajectoryPublisher(Node):
         if self.get_parameter("start_mode").value == "auto":
             self.start()
 
+    def _program_path(self, values: dict[str, Any]) -> tuple[ProgramSource, ContourPath]:
+        """The planned program (t0 = 0), planned again only when its parameters changed."""
+        source = source_from_parameters(
+            {**values, "path_file": self._path_file, "path_format": self._path_format}
+        )
+        if self._program is None or self._program[0] != source:
+            high = (_SENSOR_RANGE, _SENSOR_RANGE)
+            self._program = (source, load_source(source, (0.0, 0.0), high))
+        return self._program
+
     def start(self) -> str:
         values = parameter_values(self, self._names)
-        params = preset_params_from_parameters(values)
         now_ns = self.get_clock().now().nanoseconds
         lockstep = self.get_parameter("use_sim_time").value
         t0_ns = now_ns if lockstep else now_ns + int(values["start_delay"] * NS_PER_S)
-        path = build_preset(values["preset"], params, t0=t0_ns / NS_PER_S)
+        params: PresetParams | ScanParams | ProgramSource
+        if self._path_file:
+            params, planned = self._program_path(values)
+            path = planned.with_start_time(t0_ns / NS_PER_S)
+            preset = os.path.basename(self._path_file)
+        else:
+            params = path_params_from_parameters(values)
+            path = build_path(values["preset"], params, t0=t0_ns / NS_PER_S)
+            preset = values["preset"]
         count = sample_count(path.duration, self.sample_rate)
         ref = reference_from_path(path, sample_times_ns(t0_ns, self.sample_rate, count))
         self._description_pub.publish(
-            String(data=path_description(path, t0_ns, values["preset"], params, self.sample_rate))
+            String(data=path_description(path, t0_ns, preset, params, self.sample_rate))
         )
         for start in range(0, len(ref), self.chunk_size):
             rows = slice(start, start + self.chunk_size)
@@ -121,7 +163,7 @@ class TrajectoryPublisher(Node):
         self._path_pub.publish(path_message(ref, self.frame_id))
         self._reference = ref
         summary = (
-            f"{values['preset']}: {len(ref)} samples at {self.sample_rate:g} Hz, "
+            f"{preset}: {len(ref)} samples at {self.sample_rate:g} Hz, "
             f"{path.duration:.3f} s, starting at t={t0_ns / NS_PER_S:.3f} s"
         )
         self.get_logger().info(f"published path {summary}")

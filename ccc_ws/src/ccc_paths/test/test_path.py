@@ -258,7 +258,7 @@ def test_times_labels_and_segment_index() -> None:
     shifted = path.with_start_time(10.0)
     np.testing.assert_allclose(shifted.segment_times, path.segment_times + 9.5, atol=1e-14)
     np.testing.assert_array_equal(shifted.sample(12.0).position, path.sample(2.5).position)
-    assert SCORED_LABELS == ("line", "circle")
+    assert SCORED_LABELS == ("line", "circle", "contour", "scan")
 
 
 def test_sampling_rejects_non_finite_times() -> None:

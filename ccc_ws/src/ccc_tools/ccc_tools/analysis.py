@@ -11,10 +11,20 @@ A_k stamped with their sampling times t_k, for every sample
     eps_k   = min over segments s labelled L_k of dist(A_k, s)   exact contour error (m, >= 0)
 
 where L_k is the label of the segment active at t_k (for a circle eps_k = | |A_k - C| - R |, the
-magnitude of eq. 1). Samples outside [t0, end] get the labels ``before_start`` / ``after_end``
-and are never scored. Per scored label the statistics are max |x| and RMS sqrt(mean(x^2)).
+magnitude of eq. 1): the paper scores its line and its circle each against its own geometry. A
+program's feed moves (``contour``) and a scan's lines (``scan``) are scored against the whole path
+(the minimum over every segment): a stage that lags onto the unscored turnaround or rapid just
+before a scan line is on the programmed path, and its distance to the next line would be its lag
+(about 0.9 um at 20 um/s), not a contour error. Samples outside [t0, end] get the labels
+``before_start`` / ``after_end`` and are never scored. Per scored label the statistics are
+max |x| and RMS sqrt(mean(x^2)).
 
-ROS-free: numpy only. SI units throughout (m, s, V); nm only where a report prints.
+For a :class:`ccc_paths.path.ContourPath` the minimum runs over the exact segments through a
+:class:`SegmentIndex` (a k-d tree over points sampled along the segments picks the candidates,
+the exact distance of ContourPath.distance is evaluated on those only), so a program of thousands
+of segments is scored in well under a second per 10^5 samples.
+
+ROS-free: numpy and scipy. SI units throughout (m, s, V); nm only where a report prints.
 """
 
 from __future__ import annotations
@@ -27,6 +37,8 @@ from typing import Any, Optional, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
+
+from ccc_paths.path import ArcSegment, ContourPath, DwellSegment, LineSegment, Segment
 
 BEFORE_START = "before_start"
 AFTER_END = "after_end"
@@ -101,6 +113,214 @@ def project_onto_polyline(vertices: ArrayLike, points: ArrayLike) -> tuple[Float
     best = np.argmin(squared, axis=1)
     rows = np.arange(queries.shape[0])
     return feet[rows, best], np.sqrt(squared[rows, best])
+
+
+_KIND_LINE, _KIND_ARC = 0, 1  # a dwell is a line of zero length in the pair tables
+INDEX_SAMPLES = 8000  # k-d tree points spread over the path's length (plus 2 per segment)
+FIRST_CANDIDATES = 24  # tree neighbours tried first; a point whose ball holds more asks again
+
+
+class SegmentIndex:
+    """
+    Exact nearest point of a set of path segments, found through a k-d tree of candidates.
+
+    Every segment is sampled at arc-length spacing h_j <= h (both ends included; a full circle
+    once round, a dwell at its point), so any point Q of segment j lies within h / 2 of one of
+    its samples. For a query A let d_s be the distance to the nearest sample; the exact distance
+    d* <= d_s, and a segment j can only come closer than d_s if one of its samples lies within
+    d_s + h / 2 of A (|A - q| <= |A - Q| + |Q - q| <= d_s + h / 2). Those segments are the
+    candidates; on them the exact formulas of ContourPath.distance give the foot F and |A - F|:
+
+        line  S->E: F = S + clip(((A - S).(E - S)) / |E - S|^2, 0, 1) (E - S)
+        arc   C, R: F = C + R (A - C) / |A - C|, distance | |A - C| - R |, if the polar angle of
+              A - C lies within the sweep (always for a full circle), else the nearer endpoint
+        dwell Q:    F = Q
+
+    so the result equals the minimum over all segments (the same numbers as ContourPath.distance,
+    to rounding), at the cost of a tree query and a few candidates per point.
+    """
+
+    def __init__(self, segments: Sequence[Segment], samples: int = INDEX_SAMPLES) -> None:
+        segments = tuple(segments)
+        if not segments:
+            raise ValueError("a SegmentIndex needs at least one segment")
+        count = len(segments)
+        self._segments = segments
+        self._kind = np.full(count, _KIND_LINE, dtype=np.int64)
+        self._start = np.zeros((count, 2))
+        self._end = np.zeros((count, 2))
+        self._center = np.zeros((count, 2))
+        self._radius = np.ones(count)
+        self._start_angle = np.zeros(count)
+        self._sweep = np.zeros(count)
+        self._full = np.zeros(count, dtype=bool)
+        lengths = np.zeros(count)
+        for j, segment in enumerate(segments):
+            self._start[j] = segment.start_point
+            self._end[j] = segment.end_point
+            if isinstance(segment, ArcSegment):
+                self._kind[j] = _KIND_ARC
+                self._center[j] = segment.center
+                self._radius[j] = segment.radius
+                self._start_angle[j] = segment.start_angle
+                self._sweep[j] = segment.sweep
+                self._full[j] = segment.is_full_circle
+                lengths[j] = segment.radius * min(abs(segment.sweep), 2.0 * math.pi)
+            elif isinstance(segment, LineSegment):
+                lengths[j] = segment.length
+            elif not isinstance(segment, DwellSegment):
+                raise ValueError(
+                    f"segment {j} must be a LineSegment, ArcSegment or DwellSegment, got "
+                    f"{type(segment).__name__}"
+                )
+        total = float(np.sum(lengths))
+        spacing = total / max(int(samples), 1) if total > 0.0 else 1.0
+        intervals = np.maximum(np.ceil(lengths / spacing), 1).astype(np.int64)
+        intervals[lengths == 0.0] = 0  # a dwell: its point only
+        #: largest arc-length spacing h of the samples (m)
+        per_interval = np.where(intervals > 0, lengths / np.maximum(intervals, 1), 0.0)
+        self.spacing = float(np.max(per_interval))
+        owner = np.repeat(np.arange(count), intervals + 1)
+        first = np.concatenate(([0], np.cumsum(intervals + 1)[:-1]))
+        fraction = (np.arange(owner.size) - first[owner]) / np.maximum(intervals[owner], 1)
+        chord = self._end[owner] - self._start[owner]
+        along_line = self._start[owner] + fraction[:, None] * chord
+        turned = np.sign(self._sweep[owner]) * np.minimum(np.abs(self._sweep[owner]), 2 * math.pi)
+        angle = self._start_angle[owner] + turned * fraction
+        on_arc = self._center[owner] + self._radius[owner, None] * np.stack(
+            (np.cos(angle), np.sin(angle)), axis=-1
+        )
+        points = np.where((self._kind[owner] == _KIND_ARC)[:, None], on_arc, along_line)
+        self._owner = owner
+        self._tree = cKDTree(points)
+
+    @property
+    def segments(self) -> tuple[Segment, ...]:
+        return self._segments
+
+    def nearest(self, points: ArrayLike) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+        """
+        Foot F (N, 2) m, exact distance |A - F| (N,) m and the segment F lies on (N,) per point.
+
+        ``points`` has shape (N, 2); the segment is an index into :attr:`segments`.
+        """
+        queries = _points(points, "points")
+        count = queries.shape[0]
+        foot = np.zeros((count, 2))
+        distance = np.full(count, np.inf)
+        segment = np.zeros(count, dtype=np.int64)
+        pending = np.arange(count)
+        neighbours = FIRST_CANDIDATES
+        slack = 0.5 * self.spacing * (1.0 + 1e-9) + 1e-15  # m: h / 2 and rounding
+        while pending.size:
+            k = min(neighbours, self._tree.n)
+            gaps, sample = self._tree.query(queries[pending], k=k)
+            gaps = gaps.reshape(pending.size, k)
+            sample = sample.reshape(pending.size, k)
+            radius = gaps[:, :1] + slack
+            # Complete: every sample within the radius is among the k returned.
+            done = (gaps[:, -1] > radius[:, 0]) | (k == self._tree.n)
+            rows, cols = np.nonzero(done[:, None] & (gaps <= radius))
+            if rows.size:
+                candidate = self._owner[sample[rows, cols]]
+                feet, lengths = self._pair_nearest(queries[pending[rows]], candidate)
+                order = np.lexsort((lengths, rows))  # per row, the nearest candidate first
+                first = order[np.concatenate(([True], rows[order][1:] != rows[order][:-1]))]
+                target = pending[rows[first]]
+                foot[target], distance[target] = feet[first], lengths[first]
+                segment[target] = candidate[first]
+            pending = pending[~done]
+            neighbours *= 4
+        return foot, distance, segment
+
+    def distance(self, points: ArrayLike) -> FloatArray:
+        """Return the exact distance in m, shape (...), from points (..., 2) to the segments."""
+        array = np.asarray(points, dtype=float)
+        if array.ndim == 0 or array.shape[-1] != 2:
+            raise ValueError(f"points must have shape (..., 2) (x, y in m), got {array.shape}")
+        _, distance, _ = self.nearest(array.reshape(-1, 2))
+        return distance.reshape(array.shape[:-1])
+
+    def _pair_nearest(
+        self, points: FloatArray, segment: NDArray[np.int64]
+    ) -> tuple[FloatArray, FloatArray]:
+        """Foot and distance of point i on segment[i] (the class docstring's formulas)."""
+        start, end = self._start[segment], self._end[segment]
+        delta = end - start
+        squared = np.einsum("ij,ij->i", delta, delta)
+        along = np.clip(
+            np.einsum("ij,ij->i", points - start, delta) / np.where(squared > 0.0, squared, 1.0),
+            0.0,
+            1.0,
+        )
+        foot = start + along[:, None] * delta
+        offset = points - foot
+        distance = np.hypot(offset[:, 0], offset[:, 1])
+        arc = np.flatnonzero(self._kind[segment] == _KIND_ARC)
+        if arc.size:
+            seg, where = segment[arc], points[arc]
+            relative = where - self._center[seg]
+            reach = np.hypot(relative[:, 0], relative[:, 1])
+            radius = self._radius[seg]
+            # At the centre every point of the circle is nearest: take the start direction.
+            unit = np.where(
+                (reach > 0.0)[:, None],
+                relative / np.where(reach > 0.0, reach, 1.0)[:, None],
+                np.stack((np.cos(self._start_angle[seg]), np.sin(self._start_angle[seg])), -1),
+            )
+            radial_foot = self._center[seg] + radius[:, None] * unit
+            radial_distance = np.abs(reach - radius)
+            polar = np.arctan2(relative[:, 1], relative[:, 0])
+            sweep = self._sweep[seg]
+            travelled = np.mod(np.sign(sweep) * (polar - self._start_angle[seg]), 2.0 * math.pi)
+            within = self._full[seg] | (travelled <= np.abs(sweep))
+            to_start = where - start[arc]
+            to_end = where - end[arc]
+            start_distance = np.hypot(to_start[:, 0], to_start[:, 1])
+            end_distance = np.hypot(to_end[:, 0], to_end[:, 1])
+            nearer_end = np.where(
+                (end_distance < start_distance)[:, None], end[arc], start[arc]
+            )
+            foot[arc] = np.where(within[:, None], radial_foot, nearer_end)
+            distance[arc] = np.where(
+                within, radial_distance, np.minimum(start_distance, end_distance)
+            )
+        return foot, distance
+
+
+def segment_index(path: ContourPath, labels: Optional[Collection[str]] = None) -> SegmentIndex:
+    """
+    A :class:`SegmentIndex` of the path's segments whose label is in ``labels`` (all if None).
+
+    Raises ValueError naming the path's labels when none matches.
+    """
+    if labels is None:
+        return SegmentIndex(path.segments)
+    wanted = {labels} if isinstance(labels, str) else set(labels)
+    chosen = [segment for segment in path.segments if segment.label in wanted]
+    if not chosen:
+        raise ValueError(
+            f"no segment has a label in {sorted(wanted)}; the path's labels are {path.labels}"
+        )
+    return SegmentIndex(chosen)
+
+
+def nearest_on_path(
+    path: PathGeometry, points: ArrayLike, labels: Optional[Collection[str]] = None
+) -> tuple[FloatArray, FloatArray]:
+    """
+    Nearest point F (N, 2) m of the path's segments labelled ``labels`` and |A - F| (N,) m.
+
+    Exact segments for a ContourPath (:class:`SegmentIndex`), the polyline for a PolylinePath.
+    """
+    if isinstance(path, ContourPath):
+        foot, distance, _ = segment_index(path, labels).nearest(points)
+        return foot, distance
+    if isinstance(path, PolylinePath):
+        return project_onto_polyline(path.vertices, points)
+    raise ValueError(
+        f"nearest_on_path needs a ContourPath or a PolylinePath, got {type(path).__name__}"
+    )
 
 
 @dataclass(frozen=True)
@@ -180,7 +400,8 @@ class RunSeries:
     reference (N, 2) P(t) m; measured (N, 2) A m; contour_error (N,) exact eps >= 0 m; command (N,
     2) amplifier input V from the ``/stage/command`` carrying the same stamp (NaN where none);
     controller_eps_n (N,) signed contour error the controller reported for that stamp, m (NaN where
-    none).
+    none); contour_foot (N, 2) the point F of the segments scored against that is nearest to A, m
+    (contour_error = |A - F|).
     """
 
     stamp_ns: NDArray[np.int64]
@@ -191,6 +412,7 @@ class RunSeries:
     contour_error: FloatArray
     command: FloatArray
     controller_eps_n: FloatArray
+    contour_foot: FloatArray
 
     @property
     def axial_error(self) -> FloatArray:
@@ -248,6 +470,19 @@ def _match_by_stamp(
     return matched
 
 
+def _nearest(
+    path: PathGeometry, points: FloatArray, labels: Optional[list[str]]
+) -> tuple[FloatArray, FloatArray]:
+    """Foot and distance (m); a path type other than the two known ones gives NaN feet."""
+    if isinstance(path, (ContourPath, PolylinePath)):
+        return nearest_on_path(path, points, labels)
+    return np.full(points.shape, np.nan), path.distance(points, labels)
+
+
+#: Scored labels whose samples are scored against the whole path (module docstring).
+WHOLE_PATH_LABELS = ("contour", "scan")
+
+
 def align_run(
     path: PathGeometry,
     position_stamps_ns: ArrayLike,
@@ -279,12 +514,12 @@ def align_run(
     label[absolute > path.end_time] = AFTER_END
     label = label.astype(str)
     contour_error = np.full(stamps.shape[0], np.nan)
+    foot = np.full((stamps.shape[0], 2), np.nan)
     for name in np.unique(label):
         rows = label == name
-        if name in (BEFORE_START, AFTER_END):
-            contour_error[rows] = path.distance(measured[rows])
-        else:
-            contour_error[rows] = path.distance(measured[rows], [str(name)])
+        whole_path = name in (BEFORE_START, AFTER_END, *WHOLE_PATH_LABELS)
+        chosen = None if whole_path else [str(name)]
+        foot[rows], contour_error[rows] = _nearest(path, measured[rows], chosen)
     t0_ns = int(round(path.t0 * 1e9))
     return RunSeries(
         stamp_ns=stamps,
@@ -293,6 +528,7 @@ def align_run(
         reference=reference,
         measured=measured,
         contour_error=contour_error,
+        contour_foot=foot,
         command=_match_by_stamp(stamps, command_stamps_ns, commands, 2, "command"),
         controller_eps_n=_match_by_stamp(
             stamps, contour_stamps_ns, contour_eps_n, 1, "contour error"
@@ -405,3 +641,165 @@ def magnified_trace(
     actual = _points(measured, "measured")
     nearest, _ = project_onto_polyline(reference_vertices, actual)
     return nearest + magnification * (actual - nearest)
+
+
+#: Window of the zero-phase moving average of the XY figure's filtered position (s): 9 samples at
+#: 1 kHz, short against the paper's 1 s circle and a program's corners, 1/3 of white noise.
+FILTER_WINDOW = 0.009
+
+
+def _run_bounds(
+    groups: Optional[ArrayLike], count: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """First and last index of the run of equal ``groups`` values holding each sample."""
+    if groups is None:
+        return np.zeros(count, dtype=np.int64), np.full(count, count - 1, dtype=np.int64)
+    group = np.asarray(groups)
+    if group.shape != (count,):
+        raise ValueError(f"groups must have shape ({count},), got {group.shape}")
+    change = np.flatnonzero(group[1:] != group[:-1]) + 1
+    starts = np.concatenate(([0], change)).astype(np.int64)
+    ends = np.concatenate((change, [count])).astype(np.int64) - 1
+    run = np.searchsorted(starts, np.arange(count), side="right") - 1
+    return starts[run], ends[run]
+
+
+def moving_average(
+    values: ArrayLike, half: int, groups: Optional[ArrayLike] = None
+) -> FloatArray:
+    """
+    Centred mean of 2 half + 1 samples along axis 0, shrunk symmetrically near an end.
+
+    y_k = (1 / (2 h_k + 1)) sum_{j = k - h_k}^{k + h_k} x_j,  h_k = min(half, k - a_k, b_k - k)
+    with [a_k, b_k] the run of consecutive samples around k whose ``groups`` value equals g_k (the
+    whole series if None): symmetric at every sample, so zero phase (no lag), y = x for a constant
+    or linear x, and no sample is averaged with one of another run (e.g. scored with unscored).
+    """
+    array = np.asarray(values, dtype=float)
+    if isinstance(half, bool) or not isinstance(half, (int, np.integer)) or half < 0:
+        raise ValueError(f"half must be an integer >= 0 (samples), got {half!r}")
+    count = array.shape[0]
+    if count == 0 or half == 0:
+        return array.copy()
+    k = np.arange(count)
+    first, last = _run_bounds(groups, count)
+    reach = np.minimum(np.minimum(k - first, last - k), half)
+    summed = np.concatenate((np.zeros((1,) + array.shape[1:]), np.cumsum(array, axis=0)))
+    shape = (count,) + (1,) * (array.ndim - 1)
+    total = summed[k + reach + 1] - summed[k - reach]
+    return total / (2 * reach + 1).reshape(shape)
+
+
+def filtered_positions(
+    t: ArrayLike,
+    reference: ArrayLike,
+    measured: ArrayLike,
+    window: float = FILTER_WINDOW,
+    groups: Optional[ArrayLike] = None,
+) -> tuple[FloatArray, int]:
+    """
+    Filtered positions A_f = P - MA_n(P - A) (N, 2) m and the window n (samples).
+
+    MA_n is :func:`moving_average` over n = 2 h + 1 samples, the odd n nearest window * f_s with
+    f_s = 1 / median(t_{k+1} - t_k) (t in s, window in s), within runs of equal ``groups``.
+    Averaging the axial error P - A instead of A keeps the filter from cutting the path's own
+    corners (A_f = P exactly when A = P plus a constant offset); white noise of sigma leaves
+    sigma / sqrt(n).
+    """
+    times = np.asarray(t, dtype=float)
+    commanded = _points(reference, "reference")
+    actual = _points(measured, "measured")
+    if times.ndim != 1 or times.shape[0] != actual.shape[0] or commanded.shape != actual.shape:
+        raise ValueError(
+            f"t (N,), reference (N, 2) and measured (N, 2) must agree, got {times.shape}, "
+            f"{commanded.shape} and {actual.shape}"
+        )
+    if not math.isfinite(window) or window < 0.0:
+        raise ValueError(f"window must be finite and >= 0 (s), got {window!r}")
+    steps = np.diff(times)
+    period = float(np.median(steps)) if steps.size else 0.0
+    half = int(round((window / period - 1.0) / 2.0)) if period > 0.0 else 0
+    half = max(half, 0)
+    return commanded - moving_average(commanded - actual, half, groups), 2 * half + 1
+
+
+#: A scored arc at least this fraction of the scored length is a feature the magnified error
+#: must not turn inside out (a program's circle); shorter arcs (corner fillets) are not.
+FEATURE_ARC_FRACTION = 0.05
+
+
+def feature_size(segments: Sequence[Segment]) -> float:
+    """
+    The size (m) a magnified contour error is judged against: min(extent, 2 R).
+
+    extent is the larger side of the segments' bounding box (arcs by their outline), R the
+    smallest radius of an arc that makes at least FEATURE_ARC_FRACTION of the total length, so
+    choose_magnification(max error, feature_size) keeps the magnified error within a quarter of
+    such a circle's diameter (it would cross the centre beyond R).
+    """
+    moving = [segment for segment in segments if not isinstance(segment, DwellSegment)]
+    if not moving:
+        return 0.0
+    corners = np.concatenate([segment_outline(segment) for segment in moving])
+    size = float(np.max(np.ptp(corners, axis=0)))
+    arcs = [segment for segment in moving if isinstance(segment, ArcSegment)]
+    lengths = {id(a): a.radius * min(abs(a.sweep), 2.0 * math.pi) for a in arcs}
+    total = sum(lengths.values()) + sum(
+        segment.length for segment in moving if isinstance(segment, LineSegment)
+    )
+    for arc in arcs:
+        if lengths[id(arc)] >= FEATURE_ARC_FRACTION * total:
+            size = min(size, 2.0 * arc.radius)
+    return size
+
+
+def segment_outline(segment: Segment, max_step: float = math.radians(0.5)) -> FloatArray:
+    """
+    Points (K, 2) m tracing a segment for drawing: a line's two ends, an arc every <= max_step rad.
+
+    An arc's chord then departs from it by at most R (1 - cos(max_step / 2)) (1e-5 R at 0.5 deg);
+    a dwell is its point.
+    """
+    if isinstance(segment, ArcSegment):
+        steps = max(int(math.ceil(abs(segment.sweep) / max_step)), 2)
+        angle = segment.start_angle + segment.sweep * np.linspace(0.0, 1.0, steps + 1)
+        return np.stack(
+            (
+                segment.center[0] + segment.radius * np.cos(angle),
+                segment.center[1] + segment.radius * np.sin(angle),
+            ),
+            axis=-1,
+        )
+    if isinstance(segment, LineSegment):
+        return np.array([segment.start, segment.end], dtype=float)
+    return np.array([segment.point], dtype=float)
+
+
+def central_speed(
+    t: ArrayLike, positions: ArrayLike, half: int, groups: Optional[ArrayLike] = None
+) -> FloatArray:
+    """
+    Speed |A_{k+h} - A_{k-h}| / (t_{k+h} - t_{k-h}) (N,) m/s, h = half within the run of k.
+
+    A central difference over 2 h samples: zero phase like the moving average, its noise falls as
+    1 / h; near an end of the series or of a run of equal ``groups`` the difference becomes
+    one-sided rather than reach into another run. t (N,) s, positions (N, 2) m; NaN where no time
+    elapsed (a run of one sample).
+    """
+    times = np.asarray(t, dtype=float)
+    points = _points(positions, "positions")
+    if times.ndim != 1 or times.shape[0] != points.shape[0]:
+        raise ValueError(
+            f"t must be 1-D with one time per position, got {times.shape} and {points.shape}"
+        )
+    if isinstance(half, bool) or not isinstance(half, (int, np.integer)) or half < 1:
+        raise ValueError(f"half must be an integer >= 1 (samples), got {half!r}")
+    count = times.shape[0]
+    k = np.arange(count)
+    first, last = _run_bounds(groups, count)
+    ahead, behind = np.minimum(k + half, last), np.maximum(k - half, first)
+    elapsed = times[ahead] - times[behind]
+    step = points[ahead] - points[behind]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.hypot(step[:, 0], step[:, 1]) / elapsed
+    return np.where(elapsed > 0.0, speed, np.nan)

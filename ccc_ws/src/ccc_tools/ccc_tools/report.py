@@ -9,6 +9,15 @@ contour error magnified, contour error over time, axial errors over time), with 
 overlay of their contour errors and a bar chart, ``report.md`` with one table row per run, and with
 ``--csv`` the aligned time series per run.
 
+Any path is scored against its exact segments (programs of thousands of lines and arcs through
+:class:`ccc_tools.analysis.SegmentIndex`). The XY figure draws the path's own segments (arcs as
+arcs, unscored moves dashed grey) and the contour error magnified M times normal to the path, as
+a line for the filtered position A_f = P - MA(P - A) (a centred, zero-phase moving average of the
+axial error over ``analysis.FILTER_WINDOW``, 9 ms at 1 kHz) and as faint dots for the raw
+samples; M (the 1-2-5 series, from the error and ``analysis.feature_size``) and the window are in
+the legend and in report.md. A path with a planned speed profile (the reference speed varies
+within a scored segment) also gets ``<run>_speed.png``: planned and measured speed over time.
+
 A bag of a suite run under a namespace (``__ns:=/stage2``: ``/stage2/stage/position``, ...) is read
 the same way; the namespace is found from the topics, or chosen with ``--namespace`` when a bag
 holds several suites.
@@ -33,16 +42,20 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from ccc_common import topics as ccc_topics
-from ccc_paths.path import ContourPath, SCORED_LABELS
+from ccc_paths.path import ContourPath, DwellSegment, SCORED_LABELS
 from ccc_tools.analysis import (
     align_run,
+    central_speed,
     choose_magnification,
-    magnified_trace,
+    feature_size,
+    filtered_positions,
+    nearest_on_path,
     PathGeometry,
     POLYLINE_LABEL,
     PolylinePath,
     RunSeries,
     segment_metrics,
+    segment_outline,
     SegmentMetrics,
 )
 from ccc_tools.bagio import BagReader, BagReadError
@@ -382,14 +395,19 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def write_markdown(
-    runs: Sequence[Run], figures: dict[str, list[str]], csv_files: dict[str, str], file: Path
+    runs: Sequence[Run],
+    figures: dict[str, list[str]],
+    csv_files: dict[str, str],
+    file: Path,
+    xy_notes: Optional[dict[str, str]] = None,
 ) -> None:
     """
     ``report.md``.
 
-    ``figures`` and ``csv_files`` are keyed by each run's slug (``_unique_slugs``: bag names can
-    repeat), the comparison figures by ''.
+    ``figures``, ``csv_files`` and ``xy_notes`` (what each XY figure shows) are keyed by each
+    run's slug (``_unique_slugs``: bag names can repeat), the comparison figures by ''.
     """
+    xy_notes = xy_notes or {}
     labels = _display_labels(runs)
     slugs = _unique_slugs(runs)
     scored = list(dict.fromkeys(m.label for run in runs for m in run.metrics[:-1]))
@@ -405,6 +423,14 @@ def write_markdown(
         "published on `/ccc/contour_error` for the same samples. Only samples on the scored "
         "segments "
         f"({', '.join(scored)}) count.",
+        "",
+        "XY figures: the path's own segments (arcs as arcs; segments that are not scored dashed "
+        "grey), the contour error magnified M times drawn normal to the path (F + M (A - F), F "
+        "the nearest path point) for the raw samples (faint dots) and, as a line, for the "
+        "filtered position A_f = P - MA(P - A): the reference minus a centred (zero-phase) "
+        "moving average of the axial error, which removes sensor noise without cutting the "
+        "path's corners. M and the window are in each legend and below; the tables score the "
+        "raw samples.",
         "",
         "## Runs (all scored segments)",
         "",
@@ -432,6 +458,8 @@ def write_markdown(
             lines.append("")
         if slug in csv_files:
             lines += [f"Aligned time series: [{csv_files[slug]}]({csv_files[slug]})", ""]
+        if slug in xy_notes:
+            lines += [xy_notes[slug], ""]
         lines += [f"![{name}]({name})" for name in figures.get(slug, [])]
     if "" in figures:
         lines += ["", "## Comparison", ""] + [f"![{name}]({name})" for name in figures[""]]
@@ -447,15 +475,55 @@ def _plot_module() -> Any:
     return plt
 
 
+MAX_SHADED_RUNS = 40  # more runs of scored samples than this (a program's strokes): no shading
+PLANNED_SPEED_VARIATION = 1e-6  # relative change of |dP/dt| within a segment that is a profile
+_SHADE_COLOURS = {"circle": "C2"}
+
+
+def _label_runs(labels: np.ndarray) -> list[tuple[int, int, str]]:
+    """(first, last + 1, label) of each run of consecutive equal labels."""
+    if labels.size == 0:
+        return []
+    change = np.flatnonzero(labels[1:] != labels[:-1]) + 1
+    starts = np.concatenate(([0], change))
+    ends = np.concatenate((change, [labels.size]))
+    return [(int(s), int(e), str(labels[s])) for s, e in zip(starts, ends)]
+
+
+def _scored_span(run: Run) -> slice:
+    """From the first to the last scored sample (the time figures' range)."""
+    rows = np.flatnonzero(run.scored)
+    return slice(int(rows[0]), int(rows[-1]) + 1)
+
+
+def _scored_only(run: Run, values: np.ndarray) -> np.ndarray:
+    """``values`` over the scored span with NaN on unscored samples (so lines break there)."""
+    span = _scored_span(run)
+    shown = np.array(values[span], dtype=float)
+    shown[~run.scored[span]] = np.nan
+    return shown
+
+
 def _shade_segments(axes: Any, run: Run) -> None:
-    series, scored = run.series, run.scored
-    for m in run.metrics[:-1]:
-        t = series.t[series.label == m.label]
-        axes.axvspan(t.min(), t.max(), alpha=0.08, color="C2" if m.label == "circle" else "C4")
-        axes.text(
-            t.min(), 1.0, f" {m.label}", transform=axes.get_xaxis_transform(), va="top", fontsize=8
-        )
-    axes.set_xlim(series.t[scored].min(), series.t[scored].max())
+    series, span = run.series, _scored_span(run)
+    t, labels = series.t[span], series.label[span]
+    scored = {m.label for m in run.metrics[:-1]}
+    runs = [r for r in _label_runs(labels) if r[2] in scored]
+    named: set[str] = set()
+    for first, end, label in runs:
+        if len(runs) <= MAX_SHADED_RUNS:
+            axes.axvspan(t[first], t[end - 1], alpha=0.08, color=_SHADE_COLOURS.get(label, "C4"))
+        if label not in named:
+            named.add(label)
+            axes.text(
+                t[first],
+                1.0,
+                f" {label}",
+                transform=axes.get_xaxis_transform(),
+                va="top",
+                fontsize=8,
+            )
+    axes.set_xlim(t[0], t[-1])
 
 
 def _finish_time_figure(
@@ -474,55 +542,256 @@ def _finish_time_figure(
     _plot_module().close(figure)
 
 
-def plot_run(run: Run, out: Path, slug: str, magnification: Optional[float]) -> list[str]:
+@dataclass(frozen=True)
+class XYView:
     """
-    Figures 5/6 (XY with magnified error), 7/8 (contour error) and the axial errors of one run.
+    What the XY figure of one run draws, over its scored samples (SI units).
 
-    File names.
+    magnification M (the legend's x M); the moving average's window_samples n and window (s);
+    filtered (N_s, 2) the filtered positions A_f (analysis.filtered_positions) and
+    filtered_error (N_s,) their exact contour error |A_f - F_f| (m); raw_trace and
+    filtered_trace (N_s, 2) F + M (A - F) with F the nearest point of the scored segments (the
+    error drawn normal to the path, M times); scored_outlines / unscored_outlines the path's
+    segments as point lists (m, arcs finely sampled); unscored_labels their labels; extent (m) the
+    size M is chosen against (analysis.feature_size of the scored segments: the larger side of
+    their bounding box, at most the diameter of a circle that is a main feature).
+    """
+
+    magnification: float
+    window_samples: int
+    window: float
+    filtered: np.ndarray
+    filtered_error: np.ndarray
+    raw_trace: np.ndarray
+    filtered_trace: np.ndarray
+    scored_outlines: list[np.ndarray]
+    unscored_outlines: list[np.ndarray]
+    unscored_labels: tuple[str, ...]
+    extent: float
+
+    @property
+    def legend(self) -> str:
+        """The filtered trace's legend: magnification and filter, stated."""
+        return (
+            f"contour error x{self.magnification:g} of the filtered position "
+            f"({self.window * 1e3:.3g} ms centred moving average, {self.window_samples} samples)"
+        )
+
+
+def _outlines(path: PathGeometry) -> tuple[list[np.ndarray], list[np.ndarray], tuple[str, ...]]:
+    """
+    Scored and unscored segment outlines (m) and the unscored labels, in path order.
+
+    A sampled polyline (no description) is one scored outline, its vertices.
+    """
+    if isinstance(path, PolylinePath):
+        return [path.vertices], [], ()
+    if not isinstance(path, ContourPath):
+        raise ValueError(f"cannot draw a {type(path).__name__}: need a ContourPath or polyline")
+    scored, unscored, labels = [], [], []
+    for segment in path.segments:
+        if isinstance(segment, DwellSegment):
+            continue
+        if segment.label in SCORED_LABELS:
+            scored.append(segment_outline(segment))
+        else:
+            unscored.append(segment_outline(segment))
+            labels.append(segment.label)
+    return scored, unscored, tuple(dict.fromkeys(labels))
+
+
+def xy_view(run: Run, magnification: Optional[float] = None) -> XYView:
+    """
+    The XY figure's content: exact outlines, filtered error, traces, magnification.
+
+    M is ``magnification`` or choose_magnification(max filtered error, extent): the filtered
+    error, not the raw one, whose maximum is sensor noise on a well-tracked path.
+    """
+    series, scored = run.series, run.scored
+    # Scored samples are averaged only with scored neighbours: an unscored move (or the stage
+    # parked after the end) does not leak into the scored error.
+    filtered_all, samples = filtered_positions(
+        series.t, series.reference, series.measured, groups=scored
+    )
+    steps = np.diff(series.t)
+    period = float(np.median(steps)) if steps.size else 0.0
+    filtered, labels = filtered_all[scored], series.label[scored]
+    foot = np.empty_like(filtered)
+    error = np.empty(filtered.shape[0])
+    for m in run.metrics[:-1]:
+        rows = labels == m.label
+        foot[rows], error[rows] = nearest_on_path(run.path, filtered[rows], [m.label])
+    scored_outlines, unscored_outlines, unscored_labels = _outlines(run.path)
+    if isinstance(run.path, PolylinePath):
+        extent = float(np.max(np.ptp(run.path.vertices, axis=0)))
+    else:
+        segments = run.path.segments  # type: ignore[attr-defined]
+        extent = feature_size([s for s in segments if s.label in SCORED_LABELS])
+    factor = magnification or choose_magnification(float(np.max(error)), extent)
+    raw_foot = series.contour_foot[scored]
+    return XYView(
+        magnification=factor,
+        window_samples=samples,
+        window=samples * period,
+        filtered=filtered,
+        filtered_error=error,
+        raw_trace=raw_foot + factor * (series.measured[scored] - raw_foot),
+        filtered_trace=foot + factor * (filtered - foot),
+        scored_outlines=scored_outlines,
+        unscored_outlines=unscored_outlines,
+        unscored_labels=unscored_labels,
+        extent=extent,
+    )
+
+
+def xy_note(view: XYView) -> str:
+    """One line of report.md on what the XY figure shows (magnification, filter, its error)."""
+    error = view.filtered_error
+    return (
+        f"XY figure: contour error magnified x{view.magnification:g} (path size "
+        f"{view.extent * 1e6:.3g} µm); filtered position: {view.window_samples}-sample "
+        f"({view.window * 1e3:.3g} ms) centred moving average of the axial error; its contour "
+        f"error max {np.max(error) * NM:.3f} nm, RMS {np.sqrt(np.mean(error**2)) * NM:.3f} nm."
+    )
+
+
+def _broken_at_gaps(run: Run, points: np.ndarray) -> np.ndarray:
+    """
+    The scored samples' points with a NaN row where the line must not join two of them.
+
+    Where unscored samples lie between them, or the label changes (line to circle: the traces
+    of two segments, each magnified from its own).
+    """
+    rows = np.flatnonzero(run.scored)
+    labels = run.series.label[rows]
+    gaps = np.flatnonzero((np.diff(rows) > 1) | (labels[1:] != labels[:-1])) + 1
+    return np.insert(points, gaps, np.nan, axis=0)
+
+
+def planned_speed(run: Run) -> Optional[tuple[np.ndarray, np.ndarray]]:
+    """
+    Reference speed |dP/dt| (m/s) over the scored span if the path plans its speed.
+
+    That is: a scored segment has a time law other than "constant" (a planner's "planned" feed
+    profile, "smooth" blends) or its speed varies within it; the paper's constant-speed segments
+    give None. Returns (speed, segment index) per sample of the span, NaN on unscored samples.
+    """
+    if not isinstance(run.path, ContourPath):
+        return None
+    span = _scored_span(run)
+    sample = run.path.sample(run.series.stamp_ns[span] / 1e9)
+    speed = np.hypot(sample.velocity[:, 0], sample.velocity[:, 1])
+    mask = run.scored[span]
+    segment = sample.segment_index[mask]
+    if segment.size == 0:
+        return None
+    order = np.argsort(segment, kind="stable")
+    ordered, values = segment[order], speed[mask][order]
+    starts = np.flatnonzero(np.concatenate(([True], ordered[1:] != ordered[:-1])))
+    spread = np.maximum.reduceat(values, starts) - np.minimum.reduceat(values, starts)
+    profiled = any(
+        run.path.segments[int(i)].profile != "constant" for i in ordered[starts]
+    )
+    varies = np.any(spread > PLANNED_SPEED_VARIATION * max(float(np.max(values)), 1e-300))
+    if not (profiled or varies):
+        return None
+    speed[~mask] = np.nan
+    return speed, sample.segment_index
+
+
+def plot_run(
+    run: Run,
+    out: Path,
+    slug: str,
+    magnification: Optional[float],
+    view: Optional[XYView] = None,
+) -> list[str]:
+    """
+    Figures 5/6 (XY with magnified error), 7/8 (contour error), the axial errors of one run.
+
+    Plus the reference and measured speed when the path carries a planned speed profile. Returns
+    the file names.
     """
     plt = _plot_module()
-    series, scored = run.series, run.scored
-    t = series.t[scored]
-    reference = series.reference[scored]
-    measured = series.measured[scored]
-    dense_t = np.linspace(t.min(), t.max(), 4 * t.size) + run.path.t0
-    vertices = np.asarray(run.path.sample(dense_t).position, dtype=float)
-    dense_label = np.asarray(run.path.label_at(dense_t)).astype(str)
-    extent = float(np.max(np.ptp(vertices, axis=0)))
-    factor = magnification or choose_magnification(run.overall.contour_max, extent)
-    # Each sample is magnified from the segment it is scored against, as its contour error is.
-    trace = np.empty_like(measured)
-    for m in run.metrics[:-1]:
-        rows = series.label[scored] == m.label
-        trace[rows] = magnified_trace(vertices[dense_label == m.label], measured[rows], factor)
-    names = [f"{slug}_xy.png", f"{slug}_contour_error.png", f"{slug}_axial_error.png"]
+    from matplotlib.collections import LineCollection
 
-    figure, axes = plt.subplots(figsize=(6.4, 6.0))
-    axes.plot(vertices[:, 0] * 1e6, vertices[:, 1] * 1e6, "k-", lw=1.0, label="commanded path")
-    axes.plot(
-        trace[:, 0] * 1e6,
-        trace[:, 1] * 1e6,
-        "C3-",
-        lw=0.8,
-        label=f"actual, contour error magnified x{factor:g}",
+    view = view or xy_view(run, magnification)
+    series = run.series
+    names = [f"{slug}_xy.png", f"{slug}_contour_error.png", f"{slug}_axial_error.png"]
+    um = 1e6
+
+    # The view frames the scored path and its magnified error; unscored moves (an approach from
+    # the origin) are clipped rather than shrinking it. The axes take the frame's shape.
+    framed = np.concatenate([*view.scored_outlines, view.filtered_trace]) * um
+    low, high = framed.min(axis=0), framed.max(axis=0)
+    margin = 0.06 * float(np.max(high - low))
+    low, high = low - margin, high + margin
+    width, legend_band = 6.4, 0.95  # in
+    aspect = float(np.clip((high[1] - low[1]) / max(high[0] - low[0], 1e-300), 0.3, 1.4))
+    height = 0.82 * width * aspect + 0.9 + legend_band  # axes, title and labels, legend
+    figure, axes = plt.subplots(figsize=(width, height))
+    if view.unscored_outlines:
+        axes.add_collection(
+            LineCollection(
+                [o * um for o in view.unscored_outlines],
+                colors="0.55",
+                linestyles="--",
+                linewidths=0.8,
+                label=f"not scored ({', '.join(view.unscored_labels)})",
+            )
+        )
+    axes.add_collection(
+        LineCollection(
+            [o * um for o in view.scored_outlines],
+            colors="k",
+            linewidths=1.0,
+            label="commanded path (scored segments)",
+        )
     )
+    axes.plot(
+        view.raw_trace[:, 0] * um,
+        view.raw_trace[:, 1] * um,
+        ".",
+        color="C3",
+        ms=2.0,
+        mew=0.0,
+        alpha=0.15,
+        label=f"raw samples, error x{view.magnification:g}",
+    )
+    trace = _broken_at_gaps(run, view.filtered_trace)
+    axes.plot(trace[:, 0] * um, trace[:, 1] * um, "C3-", lw=1.1, label=view.legend)
     axes.set(
         xlabel="x (µm)",
         ylabel="y (µm)",
         title=f"{run.label}: commanded vs actual path",
         aspect="equal",
     )
+    axes.set_xlim(low[0], high[0])
+    axes.set_ylim(low[1], high[1])
     axes.ticklabel_format(useOffset=False)
-    axes.legend(loc="upper left", fontsize=8)  # a corner: the circle leaves them empty
-    figure.tight_layout()
+    # Below the axes, in a band of the figure kept free: any path's data can fill any corner.
+    legend = figure.legend(loc="lower center", fontsize=8, ncol=1)
+    for handle in legend.legend_handles:  # the faint dots, legible in the legend
+        handle.set_alpha(1.0)
+        if hasattr(handle, "set_markersize"):
+            handle.set_markersize(4.0)
+    figure.tight_layout(rect=(0.0, legend_band / height, 1.0, 1.0))
     figure.savefig(out / names[0], dpi=120)
     plt.close(figure)
 
+    span = _scored_span(run)
+    t = series.t[span]
+    filtered_error = np.full(run.scored.shape[0], np.nan)
+    filtered_error[run.scored] = view.filtered_error
     figure, axes = plt.subplots(figsize=(8.0, 3.6))
     axes.plot(
-        t, series.contour_error[scored] * NM, "C0-", lw=0.8, label="exact ε (from /stage/position)"
+        t,
+        _scored_only(run, series.contour_error) * NM,
+        "C0-",
+        lw=0.8,
+        label="exact ε (from /stage/position)",
     )
-    controller = np.abs(series.controller_eps_n[scored]) * NM
+    controller = np.abs(_scored_only(run, series.controller_eps_n)) * NM
     if np.any(np.isfinite(controller)):
         axes.plot(
             t,
@@ -532,17 +801,49 @@ def plot_run(run: Run, out: Path, slug: str, magnification: Optional[float]) -> 
             alpha=0.8,
             label="controller abs ε_n (/ccc/contour_error)",
         )
+    axes.plot(
+        t,
+        filtered_error[span] * NM,
+        "C3-",
+        lw=1.0,
+        label=f"ε of the filtered position ({view.window * 1e3:.3g} ms moving average)",
+    )
     _finish_time_figure(
         figure, axes, run, "contour error (nm)", f"{run.label}: contour error", out / names[1]
     )
 
     figure, axes = plt.subplots(figsize=(8.0, 3.6))
-    axial = (reference - measured) * NM
-    axes.plot(t, axial[:, 0], "C0-", lw=0.8, label="e_x = P_x - A_x")
-    axes.plot(t, axial[:, 1], "C3-", lw=0.8, label="e_y = P_y - A_y")
+    axial = series.axial_error
+    axes.plot(t, _scored_only(run, axial[:, 0]) * NM, "C0-", lw=0.8, label="e_x = P_x - A_x")
+    axes.plot(t, _scored_only(run, axial[:, 1]) * NM, "C3-", lw=0.8, label="e_y = P_y - A_y")
     _finish_time_figure(
         figure, axes, run, "axial error (nm)", f"{run.label}: axial errors", out / names[2]
     )
+
+    planned = planned_speed(run)
+    if planned is not None:
+        reference_speed, _ = planned
+        measured = np.full(run.scored.shape[0], np.nan)
+        rows = np.flatnonzero(run.scored)
+        measured[rows] = central_speed(
+            series.t[rows],
+            view.filtered,
+            max(view.window_samples // 2, 1),
+            groups=np.cumsum(np.diff(rows, prepend=rows[0]) > 1),  # runs of consecutive samples
+        )
+        names.append(f"{slug}_speed.png")
+        figure, axes = plt.subplots(figsize=(8.0, 3.6))
+        axes.plot(t, reference_speed * um, "k-", lw=1.0, label="planned |dP/dt|")
+        axes.plot(
+            t,
+            measured[span] * um,
+            "C3-",
+            lw=0.8,
+            label=f"measured speed (filtered position, {view.window * 1e3:.3g} ms difference)",
+        )
+        _finish_time_figure(
+            figure, axes, run, "speed (µm/s)", f"{run.label}: speed along the path", out / names[3]
+        )
     return names
 
 
@@ -593,15 +894,18 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     figures: dict[str, list[str]] = {}
     csv_files: dict[str, str] = {}
+    xy_notes: dict[str, str] = {}
     for run, slug in zip(runs, _unique_slugs(runs)):
-        figures[slug] = plot_run(run, out, slug, magnification)
+        view = xy_view(run, magnification)
+        figures[slug] = plot_run(run, out, slug, magnification, view)
+        xy_notes[slug] = xy_note(view)
         if export_csv:
             csv_files[slug] = f"{slug}.csv"
             write_csv(run, out / csv_files[slug])
     if len(runs) > 1:
         figures[""] = plot_comparison(runs, out)
     report = out / "report.md"
-    write_markdown(runs, figures, csv_files, report)
+    write_markdown(runs, figures, csv_files, report, xy_notes)
     return report
 
 

@@ -13,6 +13,7 @@ import math
 import os
 from pathlib import Path
 import shutil
+import time
 from typing import Optional
 
 import numpy as np
@@ -20,8 +21,9 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
-from ccc_paths.path import ArcSegment, ContourPath, DwellSegment, LineSegment
-from ccc_tools.report import CSV_COLUMNS, load_run, main
+from ccc_paths.path import ArcSegment, ContourPath, DwellSegment, LineSegment, SCORED_LABELS
+from ccc_tools.analysis import align_run, segment_metrics
+from ccc_tools.report import CSV_COLUMNS, load_run, main, Run, write_report, xy_view
 
 # shared/ lies beside the checkout (here and in CI); CCC_ROSBAG2_FIXTURES overrides it
 FIXTURES = Path(
@@ -137,16 +139,20 @@ def write_synthetic_bag(
     storage: StoragePlugin = StoragePlugin.MCAP,
     namespace: str = "",
     also: str = "",
+    path: Optional[ContourPath] = None,
+    samples: Optional[tuple[np.ndarray, np.ndarray]] = None,
+    preset: str = "line_circle",
 ) -> None:
     """
     Write a bag with rosbags (not with the code under test) holding the synthetic run.
 
     Its topics are under ``namespace`` (``/stage2``: as a suite started with ``__ns:=/stage2``
     names them); ``also``: a second namespace with the same topics but no messages, as in a bag
-    recorded from two suites.
+    recorded from two suites. ``path`` and ``samples`` (stamps ns, measured m) replace the
+    paper's path and its synthetic run; ``preset`` "" leaves the description without one.
     """
-    t_ns, measured, _ = synthetic_run()
-    path = exact_path()
+    t_ns, measured = samples if samples is not None else synthetic_run()[:2]
+    path = path or exact_path()
     with Writer(folder, version=9, storage_plugin=storage) as writer:
 
         def topic(name: str, msgtype: str) -> tuple[object, str]:
@@ -161,8 +167,7 @@ def write_synthetic_bag(
         if description:
             document = {
                 **path.to_dict(),
-                "preset": "line_circle",
-                "preset_params": {"diameter": 8e-7},
+                **({"preset": preset, "preset_params": {"diameter": 8e-7}} if preset else {}),
             }
             put(topic("/ccc/path_description", string), T0_NS, T[string](json.dumps(document)))
         if polyline:
@@ -456,3 +461,156 @@ def test_a_bag_of_two_suites_needs_namespace_and_a_missing_one_is_one_line(
     assert one_error_line(capsys) == (
         f"{both}: no ccc topics under namespace / (ccc namespaces in the bag: /stage1, /stage2)"
     )
+
+
+def test_xy_figure_states_its_filter_and_magnification(
+    synthetic_bag: Path, tmp_path: Path
+) -> None:
+    run = load_run(synthetic_bag)
+    view = xy_view(run)
+    # Filtered error max ~5 nm (the 3 Hz ripple barely averaged in 9 ms); the scored line and
+    # circle span 400 nm (2 + cos 45 deg) = 1083 nm, the circle (2/3 of the length) 800 nm: the
+    # size is 800 nm, 0.25 * 800 / 5 = 40, the 1-2-5 step below is x20.
+    assert view.extent / NM == pytest.approx(800.0, abs=1e-6)
+    assert view.magnification == 20.0 and view.window_samples == 9
+    assert view.legend == (
+        "contour error x20 of the filtered position (9 ms centred moving average, 9 samples)"
+    )
+    assert view.unscored_labels == ("approach",)
+    assert np.max(view.filtered_error) / NM == pytest.approx(5.0, abs=0.1)
+    # The trace is the nearest path point plus M times the filtered offset from it.
+    gaps = view.filtered_trace - view.filtered
+    offsets = np.hypot(gaps[:, 0], gaps[:, 1])
+    np.testing.assert_allclose(offsets, 19.0 * view.filtered_error, rtol=1e-6, atol=1e-15)
+    assert main([str(synthetic_bag), "--out", str(tmp_path / "out")]) == 0
+    report = (tmp_path / "out" / "report.md").read_text()
+    figures = [part.split(")")[0] for part in report.split("](")[1:]]
+    # Constant speed on the scored segments: no speed figure.
+    assert figures == [
+        "line_circle_pi_plus_ccc_xy.png",
+        "line_circle_pi_plus_ccc_contour_error.png",
+        "line_circle_pi_plus_ccc_axial_error.png",
+    ]
+    assert (
+        "XY figure: contour error magnified x20 (path size 0.8 µm); filtered position: "
+        "9-sample (9 ms) centred moving average of the axial error" in report
+    )
+    assert main([str(synthetic_bag), "--out", str(tmp_path / "x5"), "--magnify", "5"]) == 0
+    assert "contour error magnified x5 " in (tmp_path / "x5" / "report.md").read_text()
+
+
+def program_path(per_edge: int, profile: str = "constant", speed: float = 2e-6) -> ContourPath:
+    """
+    A program as the planner publishes one: approach, a rounded square, a rapid, a dwell, a circle.
+
+    The square (20 um, corners of 1 um radius, at (15, 15) um) has ``per_edge`` lines per edge
+    and four corner arcs, the circle (2 um radius about (25, 25) um) is two CW half arcs (G2); all
+    feed moves are "contour" at ``speed`` m/s with ``profile``.
+    """
+    corner, straight = 1e-6, 18e-6
+    start = (16e-6, 15e-6)
+    parts: list[LineSegment | ArcSegment | DwellSegment] = [
+        LineSegment((12e-6, 12e-6), start, 1.0, "approach", "smooth")
+    ]
+    point = start
+    for dx, dy in ((1, 0), (0, 1), (-1, 0), (0, -1)):
+        for i in range(per_edge):
+            a = (point[0] + dx * straight * i / per_edge, point[1] + dy * straight * i / per_edge)
+            b = (
+                point[0] + dx * straight * (i + 1) / per_edge,
+                point[1] + dy * straight * (i + 1) / per_edge,
+            )
+            parts.append(LineSegment(a, b, straight / per_edge / speed, "contour", profile))
+        end = parts[-1].end_point
+        center = (end[0] - dy * corner, end[1] + dx * corner)
+        angle = math.atan2(end[1] - center[1], end[0] - center[0])
+        arc = ArcSegment(
+            center, corner, angle, math.pi / 2, corner * math.pi / 2 / speed, "contour", profile
+        )
+        parts.append(arc)
+        point = arc.end_point
+    top = (25e-6, 27e-6)
+    parts.append(LineSegment(point, top, 0.5, "rapid", "smooth"))
+    parts.append(DwellSegment(top, 0.2, "dwell"))
+    for start_angle in (math.pi / 2, -math.pi / 2):
+        parts.append(
+            ArcSegment(
+                (25e-6, 25e-6), 2e-6, start_angle, -math.pi, 2e-6 * math.pi / speed, "contour",
+                profile,
+            )
+        )
+    return ContourPath(parts, t0=T0_NS / 1e9)
+
+
+def program_run(path: ContourPath, rate: float = 1000.0) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps (ns) and positions (m): P(t) + 4 nm sin(pi t) along the left normal, 0.3 s more."""
+    t_ns = T0_NS + np.arange(int((path.duration + 0.3) * rate), dtype=np.int64) * round(1e9 / rate)
+    sample = path.sample(t_ns / 1e9)
+    normal = np.stack((-sample.tangent[:, 1], sample.tangent[:, 0]), axis=-1)
+    offset = 4 * NM * np.sin(math.pi * (t_ns - T0_NS) / 1e9)
+    return t_ns, sample.position + offset[:, None] * normal
+
+
+def test_a_program_in_a_bag_is_scored_against_its_exact_segments(tmp_path: Path) -> None:
+    path = program_path(per_edge=25, profile="smooth", speed=10e-6)
+    assert path.duration == pytest.approx(1.0 + (36.0 + math.pi + 2 * math.pi) / 5 + 0.7)
+    t_ns, measured = program_run(path)
+    folder = tmp_path / "square_program"
+    # With path_file the trajectory publisher names the program's file as the preset.
+    write_synthetic_bag(folder, path=path, samples=(t_ns, measured), preset="square.ngc")
+    assert main([str(folder), "--out", str(tmp_path / "out")]) == 0
+    run = load_run(folder)
+    assert run.label == "square.ngc pi+ccc"
+    assert run.geometry_source == "/ccc/path_description"
+    assert [m.label for m in run.metrics] == ["contour", "all"]
+    # Independently: on a feed move the offset d along the normal is the contour error |d| (the
+    # radii, 1 and 2 um, are far above 4 nm), except where the rapid or the approach passes
+    # nearer (feed moves are scored against the whole path, analysis.WHOLE_PATH_LABELS);
+    # approach, rapid and dwell are not scored.
+    since = (t_ns - T0_NS) / 1e9
+    on_feed = (path.label_at(t_ns / 1e9) == "contour") & (since <= path.duration)
+    offset = np.abs(4 * NM * np.sin(math.pi * since[on_feed]))
+    expected = np.minimum(offset, path.distance(measured[on_feed]))
+    assert np.count_nonzero(expected < offset - 1e-15) < 0.05 * len(offset)
+    contour = run.metrics[0]
+    assert contour.samples == int(np.count_nonzero(on_feed))
+    assert contour.contour_max == pytest.approx(np.max(expected), abs=1e-12)
+    assert contour.contour_rms == pytest.approx(np.sqrt(np.mean(expected**2)), abs=1e-12)
+    report = (tmp_path / "out" / "report.md").read_text()
+    row = next(line for line in report.splitlines() if line.startswith("| square.ngc pi+ccc |"))
+    cells = [cell.strip() for cell in row.strip("|").split("|")]
+    assert float(cells[4]) == pytest.approx(np.max(expected) / NM, abs=5e-4)
+    view = xy_view(run)
+    assert view.unscored_labels == ("approach", "rapid")
+    assert len(view.scored_outlines) == 4 * 25 + 4 + 2
+    # Smooth feed moves: the speed changes within segments, so the speed figure is drawn.
+    assert "square_ngc_pi_plus_ccc_speed.png" in report
+    assert (tmp_path / "out" / "square_ngc_pi_plus_ccc_speed.png").stat().st_size > 0
+
+
+def test_the_report_of_a_2000_segment_program_is_written_in_seconds(tmp_path: Path) -> None:
+    path = program_path(per_edge=498)
+    assert len(path.segments) == 2001
+    t_ns, measured = program_run(path)
+    measured = measured + np.random.default_rng(2).normal(0.0, 0.7 * NM, measured.shape)
+    started = time.perf_counter()
+    series = align_run(path, t_ns, measured)
+    run = Run(
+        tmp_path / "bag",
+        "bag",
+        "program",
+        "/ccc/path_description",
+        path,
+        series,
+        segment_metrics(series, SCORED_LABELS),
+        (),
+    )
+    report = write_report([run], tmp_path / "out")
+    elapsed = time.perf_counter() - started
+    assert len(series) > 45_000
+    for name in ("program_xy.png", "program_contour_error.png", "program_axial_error.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    assert "program_speed.png" not in report.read_text()  # constant feed
+    # Measured 2.7 s (scoring 0.4 s) on an idle development machine; the bound leaves room for a
+    # loaded CI runner.
+    assert elapsed < 30.0, f"the report took {elapsed:.1f} s"
