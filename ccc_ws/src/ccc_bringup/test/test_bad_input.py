@@ -204,17 +204,30 @@ def test_a_killed_driver_is_reported_by_the_controller():
 
 
 def test_gains_beyond_the_stability_bound_trip_the_watchdog_and_the_output_goes_safe():
-    """Gains of 1e12 V/m are inside the declared range; that loop bangs between the limits."""
+    """
+    A stage far more sensitive than configured: gains stable on paper bang between the limits.
+
+    The controller refuses gain sets that are unstable on its configured plant (plant_*), so the
+    way to an unstable loop is a wrong plant: here 1e-9 m/V (the table's lowest; a unit slip)
+    while the simulated stage has 6e-6 m/V. kp = 8e7 V/m is kp g = 0.08 on the configured plant
+    (accepted, its bound is 0.086) and 480 on the stage, where 0.09 is unstable: like any gain
+    that large, it saturates within a few samples (a smaller mismatch diverges too, but slowly
+    enough that a loaded machine's late commands can hide it for the 10 s this test waits).
+    """
     env = private_ros_env()
     client = GraphClient(env)
     arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
-    processes = start_suite(env=env, echo=False)
+    wrong_plant = {"plant_gain_x": 1e-9, "plant_gain_y": 1e-9}
+    processes = start_suite(env=env, echo=False, overrides={"ccc_controller": wrong_plant})
 
     try:
         wait_until(
             lambda: controller_status(arrays).get("message") == "controlling", 30.0, "controlling"
         )
-        accepted = client.set_parameters("ccc_controller", {"kp_x": 1e12, "kp_y": 1e12})
+        refused = client.set_parameters("ccc_controller", {"kp_x": 2e8})
+        assert not refused[0].successful  # unstable even on the configured plant
+        assert refused[0].reason.startswith("kp_x = 2e+08 V/m makes the x loop unstable")
+        accepted = client.set_parameters("ccc_controller", {"kp_x": 8e7, "kp_y": 8e7})
         assert all(r.successful for r in accepted)
         wait_until(
             lambda: "diverging" in controller_status(arrays).get("message", ""),

@@ -94,9 +94,9 @@ def test_composed_nodes_keep_their_names_parameters_and_topics(ros):
     names = {name for name, _ in client.node.get_node_names_and_namespaces()}
     assert {"stage_driver", "ccc_controller", "trajectory_publisher"} <= names
 
-    accepted = client.set_parameters("ccc_controller", {"kp_x": 2.0e5})
+    accepted = client.set_parameters("ccc_controller", {"kp_x": 2.0e3})
     assert accepted[0].successful, accepted[0].reason
-    assert client.get_parameters("ccc_controller", ["kp_x"]) == {"kp_x": 2.0e5}
+    assert client.get_parameters("ccc_controller", ["kp_x"]) == {"kp_x": 2.0e3}
     refused = client.set_parameters("ccc_controller", {"kp_x": math.nan})
     assert not refused[0].successful and "kp_x" in refused[0].reason
     assert client.get_parameters("stage_driver", ["control_rate"]) == {"control_rate": RATE}

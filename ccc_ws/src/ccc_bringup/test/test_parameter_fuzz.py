@@ -59,7 +59,7 @@ DIAGNOSTICS = {"stage_driver": "/stage_driver: stage", "ccc_controller": "/ccc_c
 # "changed" to its current value
 SAFE_RANGES: dict[str, dict[str, tuple]] = {
     "ccc_controller": {
-        "kp_": (0.0, 2.0e4),
+        "kp_": (0.0, 4.0e3),
         "ki_": (4.0e6, 6.0e6),
         "kd_": (1000.0, 2500.0),
         "kci_": (4.0e6, 6.0e6),

@@ -15,12 +15,13 @@ ROS-free.
 
 from __future__ import annotations
 
+import array
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 import math
 from typing import Any, Optional, Union
 
-ParameterValue = Union[bool, int, float, str, tuple[str, ...]]
+ParameterValue = Union[bool, int, float, str, tuple[str, ...], tuple[float, ...]]
 
 #: Parameters every rclpy node has, accepted in a parameter file beside a node's own.
 BUILTIN_PARAMETERS = ("use_sim_time",)
@@ -31,7 +32,8 @@ class ParameterSpec:
     """
     One ROS parameter.
 
-    ``default`` fixes the type (bool, int, float, str, or a tuple of str: a string array).
+    ``default`` fixes the type (bool, int, float, str, a non-empty tuple of str: a string array,
+    or a non-empty tuple of float: a double array).
     """
 
     name: str
@@ -54,11 +56,13 @@ class ParameterSpec:
 
     @property
     def type_name(self) -> str:
+        if _is_double_array(self.default):
+            return "double array"
         return "string array" if isinstance(self.default, tuple) else type(self.default).__name__
 
     @property
     def ros_default(self) -> Any:
-        """The default as rclpy declares it (a list for a string array)."""
+        """The default as rclpy declares it (a list for a string or double array)."""
         return list(self.default) if isinstance(self.default, tuple) else self.default
 
     @property
@@ -72,6 +76,8 @@ class ParameterSpec:
             return f"{self.name}={value!r}: must be a {self.type_name}"
         if isinstance(value, float) and not math.isfinite(value):
             return f"{self.name}={value!r}: must be finite"
+        if _is_double_array(self.default) and not all(math.isfinite(item) for item in value):
+            return f"{self.name}={list(value)!r}: every element must be finite"
         if self.low is not None and self.high is not None and not self.low <= value <= self.high:
             low, high = _number(self.low, self.default), _number(self.high, self.default)
             return f"{self.name}={value!r}: outside [{low}, {high}] {self.unit}".rstrip()
@@ -91,9 +97,22 @@ def same_type(default: ParameterValue, value: Any) -> bool:
         return isinstance(default, bool) and isinstance(value, bool)
     if isinstance(default, float):
         return isinstance(value, (int, float))
+    if _is_double_array(default):
+        # rclpy hands a double array over as array.array('d'); a file gives a list
+        return isinstance(value, (list, tuple, array.array)) and all(
+            isinstance(item, (int, float)) and not isinstance(item, bool) for item in value
+        )
     if isinstance(default, tuple):
         return isinstance(value, (list, tuple)) and all(isinstance(item, str) for item in value)
     return isinstance(value, type(default))
+
+
+def _is_double_array(default: ParameterValue) -> bool:
+    return (
+        isinstance(default, tuple)
+        and len(default) > 0
+        and all(isinstance(item, float) for item in default)
+    )
 
 
 ParameterTable = Sequence[ParameterSpec]
@@ -154,6 +173,8 @@ def with_defaults(table: ParameterTable, values: Mapping[str, Any], node: str) -
     ):  # as rclpy does on load: a YAML integer where a double is declared becomes a double
         if isinstance(spec.default, float):
             merged[spec.name] = float(merged[spec.name])
+        elif _is_double_array(spec.default):
+            merged[spec.name] = tuple(float(item) for item in merged[spec.name])
     return merged
 
 
@@ -187,8 +208,10 @@ def _markdown_value(value: ParameterValue) -> str:
         return "`true`" if value else "`false`"
     if isinstance(value, str):
         return f'`"{value}"`' if value == "" else f"`{value}`"
+    if _is_double_array(value):
+        return "`[" + ", ".join(f"{item:g}" for item in value) + "]`"  # type: ignore[str-format]
     if isinstance(value, tuple):
-        return "`[" + ", ".join(value) + "]`"
+        return "`[" + ", ".join(value) + "]`"  # type: ignore[arg-type]
     return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
 
 

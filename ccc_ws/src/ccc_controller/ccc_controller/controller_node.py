@@ -40,14 +40,23 @@ from ccc_controller.law import CrossCouplingController
 from ccc_controller.parameters import (
     config_and_gains_from_parameters,
     LAW_PARAMETERS,
-    LAW_TABLE,
     NODE_NAME,
+    plants_from_parameters,
     TABLE,
+    table_for_plant,
     validate_controller_parameters,
 )
 from ccc_controller.watchdog import DivergenceWatchdog
 from ccc_paths.reference import NS_PER_S, ReferenceBuffer, sample_count, sample_times_ns
 from ccc_paths.reference_codec import path_span_from_description, reference_from_message
+
+
+def _plain(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Parameter values with rclpy's double arrays (``array.array``) as tuples (JSON, checks)."""
+    return {
+        name: tuple(value) if not isinstance(value, (str, bool, int, float)) else value
+        for name, value in values.items()
+    }
 
 
 def vector_message(
@@ -68,12 +77,18 @@ class ControllerNode(Node):
     ) -> None:
         """``intra_process``: the container's bus when composed; ``node_options`` go to Node."""
         super().__init__(NODE_NAME, **node_options)
-        declared = declare_table(self, TABLE)
+        # the read-only parameters first: the gains' ranges are the stability bounds of the
+        # configured plant at the configured rate (parameters.table_for_plant)
+        declared = declare_table(self, [spec for spec in TABLE if spec.read_only])
         self.control_rate = declared["control_rate"]
         self.frame_id = declared["frame_id"]
-        self.lockstep = bool(self.get_parameter("use_sim_time").value)
-        values = parameter_values(self, LAW_PARAMETERS)
         dt = 1.0 / self.control_rate
+        self.plant_values = {name: value for name, value in declared.items() if "plant_" in name}
+        table = table_for_plant(plants_from_parameters(self.plant_values), dt)
+        law_table = [spec for spec in table if not spec.read_only]
+        declare_table(self, law_table)
+        self.lockstep = bool(self.get_parameter("use_sim_time").value)
+        values = self._law_values()
         # checked against dt too (tracking_time_constant >= dt): a change that passed without it
         # would be accepted by ros2 param set and then make config_and_gains_from_parameters raise
         # in the post-set callback
@@ -84,9 +99,9 @@ class ControllerNode(Node):
         self.law = CrossCouplingController(config, gains)
         install_validated_parameters(
             self,
-            LAW_TABLE,
-            lambda merged: validate_controller_parameters(merged, dt),
-            self._apply_parameters,
+            law_table,
+            self._validate,
+            lambda merged: self._apply_parameters(_plain(merged)),
         )
 
         self.reference = ReferenceBuffer()
@@ -150,7 +165,21 @@ class ControllerNode(Node):
         self._publish_config(values)
 
     # parameters -------------------------------------------------------------------------------
+    def _validate(self, merged: Mapping[str, Any]) -> Optional[str]:
+        """``validate_controller_parameters`` of a request, naming the changed gains first."""
+        values = _plain(merged)
+        current = self._law_values()
+        changed = [name for name in values if current.get(name) != values[name]]
+        return validate_controller_parameters(
+            {**self.plant_values, **values}, 1.0 / self.control_rate, changed
+        )
+
+    def _law_values(self) -> dict[str, Any]:
+        """The law parameters as plain Python values, with the plant for the stability check."""
+        return {**self.plant_values, **_plain(parameter_values(self, LAW_PARAMETERS))}
+
     def _apply_parameters(self, values: Mapping[str, Any]) -> None:
+        values = {**self.plant_values, **values}
         config, gains = config_and_gains_from_parameters(values, 1.0 / self.control_rate)
         self.law.set_config(config)
         self.law.set_gains(gains)

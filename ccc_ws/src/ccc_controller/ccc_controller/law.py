@@ -28,6 +28,22 @@ only (bumpless by construction); the other gains are made bumpless by ``set_gain
 evaluated in one step, no Python loop over the batch). Units: ``kp``, ``kd``, ``kpos`` in V/m,
 ``ki``, ``kci`` in V/(m s), ``kvel`` in V/(m/s).
 
+Two optional elements (``ControllerConfig``; both off by default, which runs the law above bit for
+bit): a notch per axis on the feedback and the inverse-hysteresis feed-forward,
+
+    x_k = kp e_k + kd eps_k + I_k,   v_k = u_ff,k + N[x]_k,   u_k = min(max(v_k, u_min), u_max)
+
+with ``N`` the biquad of ``ccc_controller.notch`` (direct form II transposed) and, with
+``hysteresis_feedforward``, ``u_ff,k = PI^-1[P]_k + kvel dP/dt_k`` (``ccc_controller.hysteresis``:
+the inverse Prandtl-Ishlinskii model, play operators with state) instead of ``kpos P_k``. Why the
+notch sits there: every feedback term (axial and cross-coupling) closes a loop through the same
+flexure, so the notch takes the resonance out of all of them at once; the feed-forward is a smooth
+inverse of the plant driven by the reference (no content at the resonance), and notching it would
+only add the notch's phase lag to the bulk of the command; and the limits come after the notch so
+that the command the DAC holds is what was limited, and the anti-windup sees ``v_k - u_k`` of the
+filtered command (a notch after the limits could overshoot them, and its lag would hide the
+saturation from the integrator).
+
 One unbatched gain set runs a scalar fast path (Python floats, ``_scalar_terms`` and
 ``CrossCouplingController._step_scalar``) with the numpy path's operations in the numpy path's
 order, so its results are bit-for-bit those of a controller built with ``batch=1``.
@@ -53,10 +69,14 @@ from ccc_controller.contour import (
     ESTIMATORS,
     signed_contour_error,
 )
+from ccc_controller.hysteresis import inverse_parameters
+from ccc_controller.notch import Coefficients, IDENTITY, notch_coefficients
 from ccc_controller.validation import (
     validate_feedforward,
     validate_gains,
+    validate_hysteresis,
     validate_limits,
+    validate_notches,
     validate_tracking_time_constant,
 )
 
@@ -135,6 +155,14 @@ class ControllerConfig:
     ff_velocity_gain * dP/dt``. ``u_initial`` V: the output at start, with the stage at rest (see
     ``CrossCouplingController.reset``).
 
+    ``notch_frequency`` Hz (0 = off), ``notch_bandwidth`` Hz (-3 dB width), ``notch_depth``
+    (linear gain at the centre, 0 = full notch), per axis: the biquad of ``ccc_controller.notch``
+    on the feedback command (see ``CrossCouplingController``). ``hysteresis_feedforward``: the
+    position feed-forward is the inverse Prandtl-Ishlinskii model ``PI^-1[P]`` of the forward model
+    ``hysteresis_thresholds`` (V of amplifier input, per axis a sequence, ascending, first 0) and
+    ``hysteresis_weights`` (m/V), instead of ``ff_position_gain * P`` (which must then be 0: both
+    would feed the position forward twice); ``ff_velocity_gain`` still adds.
+
     ``tracking_time_constant=None`` resolves to the default at construction and the field then
     holds that number, so ``dataclasses.replace(config, dt=...)`` keeps it (and rejects it if below
     the new dt).
@@ -150,6 +178,12 @@ class ControllerConfig:
     ff_velocity_gain: ArrayLike = (0.0, 0.0)
     ff_position_gain: ArrayLike = (0.0, 0.0)
     u_initial: ArrayLike = (0.0, 0.0)
+    notch_frequency: ArrayLike = (0.0, 0.0)
+    notch_bandwidth: ArrayLike = (100.0, 100.0)
+    notch_depth: ArrayLike = (0.0, 0.0)
+    hysteresis_feedforward: bool = False
+    hysteresis_thresholds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    hysteresis_weights: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
         if (
@@ -185,12 +219,35 @@ class ControllerConfig:
             validate_tracking_time_constant(tracking_time_constant, float(self.dt))
             or validate_limits(self.u_min, self.u_max)
             or validate_feedforward(self.ff_velocity_gain, self.ff_position_gain)
+            or validate_notches(
+                self.notch_frequency, self.notch_bandwidth, self.notch_depth, float(self.dt)
+            )
+            or validate_hysteresis(
+                self.hysteresis_feedforward,
+                self.hysteresis_thresholds,
+                self.hysteresis_weights,
+                self.ff_position_gain,
+            )
         )
         if problem is not None:
             raise ValueError(problem)
+        for name in ("hysteresis_thresholds", "hysteresis_weights"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(
+                    self, name, tuple(tuple(float(item) for item in axis) for axis in value)
+                )
         object.__setattr__(self, "dt", float(self.dt))
         object.__setattr__(self, "tracking_time_constant", tracking_time_constant)
-        for name in ("u_min", "u_max", "ff_velocity_gain", "ff_position_gain"):
+        for name in (
+            "u_min",
+            "u_max",
+            "ff_velocity_gain",
+            "ff_position_gain",
+            "notch_frequency",
+            "notch_bandwidth",
+            "notch_depth",
+        ):
             object.__setattr__(self, name, _read_only(getattr(self, name)))
         u_initial = _read_only(self.u_initial)
         _check_initial_output(u_initial, (2,), self.u_min, self.u_max)  # type: ignore[arg-type]
@@ -198,8 +255,51 @@ class ControllerConfig:
 
     @property
     def has_feedforward(self) -> bool:
-        """True when any feed-forward gain is non-zero."""
-        return bool(np.any(self.ff_velocity_gain) or np.any(self.ff_position_gain))
+        """True when any feed-forward gain is non-zero or the hysteresis feed-forward is on."""
+        return bool(
+            self.hysteresis_feedforward
+            or np.any(self.ff_velocity_gain)
+            or np.any(self.ff_position_gain)
+        )
+
+    @property
+    def notches(self) -> tuple[Coefficients, Coefficients] | None:
+        """Per axis the notch biquad (``IDENTITY`` where off), None when both are off."""
+        frequency = self.notch_frequency
+        if not np.any(frequency):
+            return None
+        bandwidth, depth = self.notch_bandwidth, self.notch_depth  # type: ignore[misc]
+        return tuple(  # type: ignore[return-value]
+            notch_coefficients(
+                float(frequency[axis]),  # type: ignore[index]
+                float(bandwidth[axis]),  # type: ignore[index]
+                float(depth[axis]),  # type: ignore[index]
+                self.dt,
+            )
+            if frequency[axis] != 0.0  # type: ignore[index]
+            else IDENTITY
+            for axis in (0, 1)
+        )
+
+    @property
+    def inverse_hysteresis(self) -> tuple[_InverseModel, _InverseModel] | None:
+        """Per axis ``(r', w')`` of the inverse PI model (floats), None unless it is on."""
+        if not self.hysteresis_feedforward:
+            return None
+        return tuple(  # type: ignore[return-value]
+            _inverse_model(thresholds, weights)
+            for thresholds, weights in zip(
+                self.hysteresis_thresholds, self.hysteresis_weights  # type: ignore[arg-type]
+            )
+        )
+
+
+_InverseModel = tuple[tuple[float, ...], tuple[float, ...]]
+
+
+def _inverse_model(thresholds: tuple[float, ...], weights: tuple[float, ...]) -> _InverseModel:
+    inverse_thresholds, inverse_weights = inverse_parameters(thresholds, weights)
+    return tuple(inverse_thresholds.tolist()), tuple(inverse_weights.tolist())
 
 
 def _check_initial_output(
@@ -275,6 +375,10 @@ class _Coefficients:
     u_max: FloatArray
     ff_position_gain: FloatArray | None
     ff_velocity_gain: FloatArray | None
+    # (b0, b1, b2, a1, a2), each (B, 2); None when no axis has a notch
+    notch: tuple[FloatArray, ...] | None = None
+    # per axis (r', w') of the inverse PI model; None unless the hysteresis feed-forward is on
+    hysteresis: tuple[_InverseModel, _InverseModel] | None = None
 
 
 def _full(value: FloatArray, shape: tuple[int, int]) -> FloatArray:
@@ -302,19 +406,32 @@ def _coefficients(config: ControllerConfig, gains: Gains, shape: tuple[int, int]
         ff_velocity_gain=_full(np.asarray(config.ff_velocity_gain), shape)
         if config.has_feedforward
         else None,
+        notch=_notch_arrays(config.notches, shape),
+        hysteresis=config.inverse_hysteresis,
     )
 
 
+def _notch_arrays(
+    notches: tuple[Coefficients, Coefficients] | None, shape: tuple[int, int]
+) -> tuple[FloatArray, ...] | None:
+    if notches is None:
+        return None
+    per_axis = np.array(notches, dtype=np.float64).T  # (5, 2): coefficient, axis
+    return tuple(_full(row.copy(), shape) for row in per_axis)
+
+
 def _law_terms(
-    estimator: str, coefficients: _Coefficients, sample: _Sample
+    estimator: str,
+    coefficients: _Coefficients,
+    sample: _Sample,
+    hysteresis: FloatArray | None = None,
 ) -> tuple[FloatArray, ContourError, FloatArray | None]:
     """
-    Non-integral part of ``v_k``.
+    Non-integral feedback ``kp e + kd eps`` (V; the kd term only with cross-coupling).
 
-    ``kp e + kd eps + u_ff`` (V; the kd term only with cross-coupling).
-
-    Also returns the contour error and ``u_ff = kpos P + kvel dP/dt`` (None when both feed-forward
-    gains are 0).
+    Also returns the contour error and ``u_ff = kpos P + kvel dP/dt`` (None without
+    feed-forward); with the hysteresis feed-forward ``u_ff = PI^-1[P] + kvel dP/dt``, the inverse
+    model's output ``hysteresis`` (V, ``(B, 2)``) given by the caller (it has state).
     """
     error = sample.error
     tangent = sample.tangent
@@ -328,14 +445,21 @@ def _law_terms(
     feedforward = None
     if coefficients.ff_position_gain is not None and coefficients.ff_velocity_gain is not None:
         shape = coefficients.kp.shape
-        reference = _full(sample.reference, shape)  # type: ignore[arg-type]
         reference_velocity = _full(sample.reference_velocity, shape)  # type: ignore[arg-type]
-        feedforward = (
-            coefficients.ff_position_gain * reference
-            + coefficients.ff_velocity_gain * reference_velocity
-        )
-        terms += feedforward
+        if hysteresis is not None:
+            feedforward = hysteresis + coefficients.ff_velocity_gain * reference_velocity
+        else:
+            reference = _full(sample.reference, shape)  # type: ignore[arg-type]
+            feedforward = (
+                coefficients.ff_position_gain * reference
+                + coefficients.ff_velocity_gain * reference_velocity
+            )
     return terms, contour, feedforward
+
+
+def _with_feedforward(feedback: FloatArray, feedforward: FloatArray | None) -> FloatArray:
+    """``T = (kp e + kd eps) + u_ff`` (V): the non-integral part of ``v_k`` without a notch."""
+    return feedback if feedforward is None else feedback + feedforward
 
 
 _Pair = tuple[float, float]
@@ -359,6 +483,8 @@ class _ScalarCoefficients:
     ff_velocity_gain: _Pair | None
     back_calculation: float | None  # dt / Tt, None unless anti_windup is back_calculation
     conditional: bool  # anti_windup == "conditional_integration"
+    notch: tuple[Coefficients, Coefficients] | None = None
+    hysteresis: tuple[_InverseModel, _InverseModel] | None = None
 
 
 def _scalar_coefficients(
@@ -386,6 +512,12 @@ def _scalar_coefficients(
         if config.anti_windup == "back_calculation"
         else None,
         conditional=config.anti_windup == "conditional_integration",
+        notch=None
+        if coefficients.notch is None
+        else tuple(  # type: ignore[arg-type]
+            tuple(float(row[0, axis]) for row in coefficients.notch) for axis in (0, 1)
+        ),
+        hysteresis=coefficients.hysteresis,
     )
 
 
@@ -413,14 +545,18 @@ def _scalar_signed(
 
 
 def _scalar_terms(
-    estimator: str, coefficients: _ScalarCoefficients, sample: tuple[float, ...]
+    estimator: str,
+    coefficients: _ScalarCoefficients,
+    sample: tuple[float, ...],
+    hysteresis: _Pair | None = None,
 ) -> tuple[float, float, float, float, float, _Pair | None]:
     """
-    ``_law_terms`` on floats: ``T = kp e + kd eps_vec + u_ff`` (V), in the numpy path's order.
+    ``_law_terms`` on floats: the feedback ``kp e + kd eps_vec`` (V), in the numpy path's order.
 
-    Returns ``(T_x, T_y, eps_n, eps_x, eps_y, u_ff)`` with ``eps_vec = eps_n (-t_y, t_x)`` (m) and
-    ``u_ff = kpos P + kvel dP/dt`` (V; None without feed-forward). ``sample`` is ``(P_x, P_y,
-    dP_x/dt, dP_y/dt, t_x, t_y, kappa, e_x, e_y)``.
+    Returns ``(F_x, F_y, eps_n, eps_x, eps_y, u_ff)`` with ``eps_vec = eps_n (-t_y, t_x)`` (m) and
+    ``u_ff = kpos P + kvel dP/dt`` (V; None without feed-forward; ``PI^-1[P] + kvel dP/dt`` with
+    the inverse model's output ``hysteresis``). ``sample`` is ``(P_x, P_y, dP_x/dt, dP_y/dt, t_x,
+    t_y, kappa, e_x, e_y)``.
     """
     rx, ry, vx, vy, tx, ty, kappa, ex, ey = sample
     signed = _scalar_signed(estimator, ex, ey, tx, ty, kappa)
@@ -435,11 +571,12 @@ def _scalar_terms(
         term_y += kd_y * vector_y
     feedforward = None
     if coefficients.ff_position_gain is not None and coefficients.ff_velocity_gain is not None:
-        kpos_x, kpos_y = coefficients.ff_position_gain
         kvel_x, kvel_y = coefficients.ff_velocity_gain
-        feedforward = (kpos_x * rx + kvel_x * vx, kpos_y * ry + kvel_y * vy)
-        term_x += feedforward[0]
-        term_y += feedforward[1]
+        if hysteresis is not None:
+            feedforward = (hysteresis[0] + kvel_x * vx, hysteresis[1] + kvel_y * vy)
+        else:
+            kpos_x, kpos_y = coefficients.ff_position_gain
+            feedforward = (kpos_x * rx + kvel_x * vx, kpos_y * ry + kvel_y * vy)
     return term_x, term_y, signed, vector_x, vector_y, feedforward
 
 
@@ -496,6 +633,68 @@ def _finite_floats(
     except (TypeError, ValueError):
         return None
     return (rx, ry, vx, vy, tx, ty, kappa, mx, my) if finite else None
+
+
+_PlayState = list[list[FloatArray]]
+_ScalarPlayState = list[list[float]]
+
+
+def _hysteresis_step(
+    models: tuple[_InverseModel, _InverseModel],
+    state: _PlayState | None,
+    reference: FloatArray,
+) -> tuple[FloatArray, _PlayState]:
+    """
+    ``PI^-1[P]`` (V) of the ``(B, 2)`` reference ``P`` (m) and the advanced play states.
+
+    Per axis, operator after operator: ``z'_j = max(P - r'_j, min(P + r'_j, z'_j))`` (written as
+    the scalar path's two comparisons), ``u = (0 + w'_0 z'_0) + w'_1 z'_1 + ...``. ``state`` None:
+    every operator at rest at ``P`` (``hysteresis.PlayOperators.settle``). Stepping twice with the
+    same ``P`` changes nothing, so this also reads the present output.
+    """
+    output = np.empty(reference.shape)
+    advanced: _PlayState = []
+    for axis, (thresholds, weights) in enumerate(models):
+        position = reference[:, axis]
+        plays = state[axis] if state is not None else [position] * len(thresholds)
+        total = np.zeros(reference.shape[0])
+        new_plays = []
+        for threshold, weight, play in zip(thresholds, weights, plays):
+            high = position + threshold
+            low = position - threshold
+            play = np.where(play > high, high, play)
+            play = np.where(play < low, low, play)
+            new_plays.append(play)
+            total += weight * play
+        output[:, axis] = total
+        advanced.append(new_plays)
+    return output, advanced
+
+
+def _scalar_hysteresis_step(
+    models: tuple[_InverseModel, _InverseModel],
+    state: _ScalarPlayState | None,
+    position_x: float,
+    position_y: float,
+) -> tuple[_Pair, _ScalarPlayState]:
+    """``_hysteresis_step`` on floats, operation for operation."""
+    outputs = []
+    advanced: _ScalarPlayState = []
+    for axis, (thresholds, weights) in enumerate(models):
+        position = position_x if axis == 0 else position_y
+        plays = state[axis] if state is not None else [position] * len(thresholds)
+        total = 0.0
+        new_plays = []
+        for threshold, weight, play in zip(thresholds, weights, plays):
+            high = position + threshold
+            low = position - threshold
+            play = high if play > high else play
+            play = low if play < low else play
+            new_plays.append(play)
+            total += weight * play
+        outputs.append(total)
+        advanced.append(new_plays)
+    return (outputs[0], outputs[1]), advanced
 
 
 _new_instance = object.__new__
@@ -631,6 +830,12 @@ class CrossCouplingController:
         self._last: _Sample | tuple[float, ...] | None = None
         self._awaiting_first_sample = True
         self._samples = 0
+        # notch state (s1, s2) and the inverse-hysteresis play operators; None = settle at the
+        # next sample (arrays for a batch, floats for the scalar path: [s1_x, s2_x, s1_y, s2_y])
+        self._notch_state: tuple[FloatArray, FloatArray] | None = None
+        self._notch_scalar: list[float] | None = None
+        self._hysteresis_state: _PlayState | None = None
+        self._hysteresis_scalar: _ScalarPlayState | None = None
         self.reset()
 
     @property
@@ -694,23 +899,148 @@ class CrossCouplingController:
         self._last = None
         self._awaiting_first_sample = True
         self._samples = 0
+        self._notch_state = self._notch_scalar = None
+        self._hysteresis_state = self._hysteresis_scalar = None
 
     def _absorb_change(self, estimator: str, coefficients: _Coefficients) -> None:
-        """Bumpless transfer: ``I <- I + T_old - T_new``, both terms taken at the last sample."""
+        """
+        Bumpless transfer to ``coefficients``: the next output stays what the old law would give.
+
+        Without notches: ``I <- I + T_old - T_new``, both terms taken at the last sample. With a
+        notch before or after (``v = u_ff + N[F + I]``, ``F = kp e + kd eps``): the same step of
+        ``I``, and the new filter's state is set so that, for the input held at its last value
+        ``x = F + I``, its next two outputs are the old filter's two predicted outputs plus
+        ``u_ff,old - u_ff,new`` (the identity with no state where a notch was off). A notch
+        switched off entirely hands its predicted deviation ``N[x] - x`` to the integrator. The
+        inverse-hysteresis model keeps its operators while its parameters stay; a new or changed
+        one starts at rest at the last reference.
+        """
+        old_models = self._coefficients.hysteresis
+        new_models = coefficients.hysteresis
         if self._last is None:
+            if new_models != old_models:
+                self._hysteresis_state = self._hysteresis_scalar = None
             return
         if isinstance(self._last, tuple):
-            current: _ScalarCoefficients = self._scalar  # type: ignore[assignment]
-            old_x, old_y, *_ = _scalar_terms(self._config.estimator, current, self._last)
-            new_x, new_y, *_ = _scalar_terms(
-                estimator, _scalar_coefficients(self._config, coefficients), self._last
-            )
-            self._integrator_x = self._integrator_x + (old_x - new_x)
-            self._integrator_y = self._integrator_y + (old_y - new_y)
+            self._absorb_scalar(estimator, coefficients)
             return
-        old_terms, _, _ = _law_terms(self._config.estimator, self._coefficients, self._last)
-        new_terms, _, _ = _law_terms(estimator, coefficients, self._last)
-        self._integrator = self._integrator + (old_terms - new_terms)
+        last = self._last
+        reference = _full(last.reference, self._shape)  # type: ignore[arg-type]
+        old_hysteresis = new_hysteresis = None
+        new_state = None
+        if old_models is not None:
+            old_hysteresis, new_state = _hysteresis_step(
+                old_models, self._hysteresis_state, reference
+            )
+        if new_models is not None:
+            if new_models == old_models:
+                new_hysteresis = old_hysteresis
+            else:
+                new_hysteresis, new_state = _hysteresis_step(new_models, None, reference)
+        else:
+            new_state = None
+        old_feedback, _, old_feedforward = _law_terms(
+            self._config.estimator, self._coefficients, last, old_hysteresis
+        )
+        new_feedback, _, new_feedforward = _law_terms(
+            estimator, coefficients, last, new_hysteresis
+        )
+        old_terms = _with_feedforward(old_feedback, old_feedforward)
+        new_terms = _with_feedforward(new_feedback, new_feedforward)
+        self._hysteresis_state = new_state
+        old_notch, new_notch = self._coefficients.notch, coefficients.notch
+        if old_notch is None and new_notch is None:
+            self._integrator = self._integrator + (old_terms - new_terms)
+            return
+        held = old_feedback + self._integrator
+        if old_notch is not None and self._notch_state is not None:
+            b0, b1, b2, a1, a2 = old_notch
+            s1, s2 = self._notch_state
+            first = b0 * held + s1
+            second = b0 * held + (b1 * held - a1 * first + s2)
+        else:
+            first = second = held
+        integrator = self._integrator + (old_terms - new_terms)
+        if new_notch is None:
+            # the old filter's predicted deviation N_old[x] - x, carried on by the integrator
+            self._integrator = integrator + (first - held)
+            self._notch_state = None
+            return
+        if old_feedforward is not None:
+            first = first + old_feedforward
+            second = second + old_feedforward
+        if new_feedforward is not None:
+            first = first - new_feedforward
+            second = second - new_feedforward
+        b0, b1, b2, a1, a2 = new_notch
+        held_new = new_feedback + integrator
+        s1 = first - b0 * held_new
+        s2 = second - b0 * held_new - b1 * held_new + a1 * first
+        self._notch_state = (s1, s2)
+        self._integrator = integrator
+
+    def _absorb_scalar(self, estimator: str, coefficients: _Coefficients) -> None:
+        """``_absorb_change`` of the scalar path on floats, operation for operation."""
+        last: tuple[float, ...] = self._last  # type: ignore[assignment]
+        current: _ScalarCoefficients = self._scalar  # type: ignore[assignment]
+        scalar = _scalar_coefficients(self._config, coefficients)
+        old_models, new_models = current.hysteresis, scalar.hysteresis
+        old_hysteresis = new_hysteresis = None
+        new_state = None
+        if old_models is not None:
+            old_hysteresis, new_state = _scalar_hysteresis_step(
+                old_models, self._hysteresis_scalar, last[0], last[1]
+            )
+        if new_models is not None:
+            if new_models == old_models:
+                new_hysteresis = old_hysteresis
+            else:
+                new_hysteresis, new_state = _scalar_hysteresis_step(
+                    new_models, None, last[0], last[1]
+                )
+        else:
+            new_state = None
+        old_x, old_y, _, _, _, old_ff = _scalar_terms(
+            self._config.estimator, current, last, old_hysteresis
+        )
+        new_x, new_y, _, _, _, new_ff = _scalar_terms(estimator, scalar, last, new_hysteresis)
+        old_terms = [old_x, old_y] if old_ff is None else [old_x + old_ff[0], old_y + old_ff[1]]
+        new_terms = [new_x, new_y] if new_ff is None else [new_x + new_ff[0], new_y + new_ff[1]]
+        self._hysteresis_scalar = new_state
+        integrators = [self._integrator_x, self._integrator_y]
+        if current.notch is None and scalar.notch is None:
+            self._integrator_x = integrators[0] + (old_terms[0] - new_terms[0])
+            self._integrator_y = integrators[1] + (old_terms[1] - new_terms[1])
+            return
+        state = self._notch_scalar
+        old_feedback, new_feedback = (old_x, old_y), (new_x, new_y)
+        notch_state: list[float] = []
+        for axis in (0, 1):
+            held = old_feedback[axis] + integrators[axis]
+            if current.notch is not None and state is not None:
+                b0, b1, b2, a1, a2 = current.notch[axis]
+                s1, s2 = state[2 * axis], state[2 * axis + 1]
+                first = b0 * held + s1
+                second = b0 * held + (b1 * held - a1 * first + s2)
+            else:
+                first = second = held
+            integrator = integrators[axis] + (old_terms[axis] - new_terms[axis])
+            if scalar.notch is None:
+                integrators[axis] = integrator + (first - held)
+                continue
+            if old_ff is not None:
+                first = first + old_ff[axis]
+                second = second + old_ff[axis]
+            if new_ff is not None:
+                first = first - new_ff[axis]
+                second = second - new_ff[axis]
+            b0, b1, b2, a1, a2 = scalar.notch[axis]
+            held_new = new_feedback[axis] + integrator
+            notch_state.append(first - b0 * held_new)
+            notch_state.append(second - b0 * held_new - b1 * held_new + a1 * first)
+            integrators[axis] = integrator
+        self._notch_scalar = notch_state if scalar.notch is not None else None
+        self._integrator_x, self._integrator_y = integrators
 
     def set_gains(self, gains: Gains) -> None:
         """
@@ -818,7 +1148,18 @@ class CrossCouplingController:
         )
         config = self._config
         coefficients = self._coefficients
-        terms, contour, feedforward = _law_terms(config.estimator, coefficients, sample)
+        hysteresis = None
+        if coefficients.hysteresis is not None:
+            hysteresis, self._hysteresis_state = _hysteresis_step(
+                coefficients.hysteresis,
+                self._hysteresis_state,
+                _full(sample.reference, shape),  # type: ignore[arg-type]
+            )
+        feedback, contour, feedforward = _law_terms(
+            config.estimator, coefficients, sample, hysteresis
+        )
+        notch = coefficients.notch
+        terms = feedback if notch is not None else _with_feedforward(feedback, feedforward)
 
         integrator_before = self._integrator
         if self._awaiting_first_sample and feedforward is not None:
@@ -827,7 +1168,18 @@ class CrossCouplingController:
         if coefficients.kci_dt is not None:
             increment += coefficients.kci_dt * contour.vector
         integrator = integrator_before + increment
-        unsaturated = terms + integrator
+        if notch is None:
+            unsaturated = terms + integrator
+        else:
+            b0, b1, b2, a1, a2 = notch
+            held = terms + integrator
+            if self._notch_state is None:  # at rest under the first input
+                s1 = (1.0 - b0) * held
+                s2 = (b2 - a2) * held
+            else:
+                s1, s2 = self._notch_state
+            filtered = b0 * held + s1
+            unsaturated = filtered if feedforward is None else filtered + feedforward
         command = np.minimum(np.maximum(unsaturated, coefficients.u_min), coefficients.u_max)
         # > 0 above u_max, < 0 below u_min, exactly 0 inside the limits.
         excess = unsaturated - command
@@ -836,7 +1188,12 @@ class CrossCouplingController:
             winding = (increment * excess) > 0.0
             if winding.any():
                 integrator = np.where(winding, integrator_before, integrator)
-                unsaturated = terms + integrator
+                if notch is None:
+                    unsaturated = terms + integrator
+                else:
+                    held = terms + integrator
+                    filtered = b0 * held + s1
+                    unsaturated = filtered if feedforward is None else filtered + feedforward
                 command = np.minimum(
                     np.maximum(unsaturated, coefficients.u_min), coefficients.u_max
                 )
@@ -845,6 +1202,8 @@ class CrossCouplingController:
             fraction = config.dt / config.tracking_time_constant  # type: ignore[operator]
             integrator -= fraction * excess
 
+        if notch is not None:
+            self._notch_state = (b1 * held - a1 * filtered + s2, b2 * held - a2 * filtered)
         self._integrator = integrator
         self._last = sample
         self._awaiting_first_sample = False
@@ -922,9 +1281,22 @@ class CrossCouplingController:
         sample = (rx, ry, vx, vy, tx, ty, kappa, ex, ey)
         config = self._config
         coefficients: _ScalarCoefficients = self._scalar  # type: ignore[assignment]
+        hysteresis = None
+        if coefficients.hysteresis is not None:
+            hysteresis, self._hysteresis_scalar = _scalar_hysteresis_step(
+                coefficients.hysteresis, self._hysteresis_scalar, rx, ry
+            )
         term_x, term_y, signed, vector_x, vector_y, feedforward = _scalar_terms(
-            config.estimator, coefficients, sample
+            config.estimator, coefficients, sample, hysteresis
         )
+        notch = coefficients.notch
+        if notch is not None:
+            return self._step_notched(
+                sample, coefficients, term_x, term_y, signed, vector_x, vector_y, feedforward
+            )
+        if feedforward is not None:
+            term_x = term_x + feedforward[0]
+            term_y = term_y + feedforward[1]
 
         before_x = self._integrator_x
         before_y = self._integrator_y
@@ -968,6 +1340,96 @@ class CrossCouplingController:
             integrator_x -= coefficients.back_calculation * excess_x
             integrator_y -= coefficients.back_calculation * excess_y
 
+        self._integrator_x = integrator_x
+        self._integrator_y = integrator_y
+        self._last = sample
+        self._awaiting_first_sample = False
+        self._samples += 1
+        return self._outputs.output(
+            command_x,
+            command_y,
+            unsaturated_x,
+            unsaturated_y,
+            ex,
+            ey,
+            vector_x,
+            vector_y,
+            signed,
+            excess_x != 0.0,
+            excess_y != 0.0,
+        )
+
+    def _step_notched(
+        self,
+        sample: tuple[float, ...],
+        coefficients: _ScalarCoefficients,
+        feedback_x: float,
+        feedback_y: float,
+        signed: float,
+        vector_x: float,
+        vector_y: float,
+        feedforward: _Pair | None,
+    ) -> ControlOutput:
+        """
+        Finish ``_step_scalar`` with notches, per axis (V).
+
+            x_k = F_k + I,   y_k = b0 x_k + s1,   v_k = y_k + u_ff,k,   u_k = sat(v_k)
+            s1 <- b1 x_k - a1 y_k + s2,   s2 <- b2 x_k - a2 y_k
+
+        with the anti-windup of ``_step_scalar`` on ``v_k - u_k``; the numpy path's operations.
+        """
+        ex, ey = sample[7], sample[8]
+        integrators = (self._integrator_x, self._integrator_y)
+        feedbacks = (feedback_x, feedback_y)
+        increments = (
+            coefficients.ki_dt[0] * ex,
+            coefficients.ki_dt[1] * ey,
+        )
+        if coefficients.kci_dt is not None:
+            increments = (
+                increments[0] + coefficients.kci_dt[0] * vector_x,
+                increments[1] + coefficients.kci_dt[1] * vector_y,
+            )
+        state = self._notch_scalar
+        notch: tuple[Coefficients, Coefficients] = coefficients.notch  # type: ignore[assignment]
+        results = []
+        new_state: list[float] = []
+        for axis in (0, 1):
+            before = integrators[axis]
+            if self._awaiting_first_sample and feedforward is not None:
+                before = before - feedforward[axis]
+            increment = increments[axis]
+            integrator = before + increment
+            b0, b1, b2, a1, a2 = notch[axis]
+            held = feedbacks[axis] + integrator
+            if state is None:
+                s1 = (1.0 - b0) * held
+                s2 = (b2 - a2) * held
+            else:
+                s1, s2 = state[2 * axis], state[2 * axis + 1]
+            filtered = b0 * held + s1
+            unsaturated = filtered if feedforward is None else filtered + feedforward[axis]
+            low, high = coefficients.u_min[axis], coefficients.u_max[axis]
+            command = _limited(unsaturated, low, high)
+            excess = unsaturated - command
+            if coefficients.conditional:
+                if increment * excess > 0.0:
+                    integrator = before
+                    held = feedbacks[axis] + integrator
+                    filtered = b0 * held + s1
+                    unsaturated = (
+                        filtered if feedforward is None else filtered + feedforward[axis]
+                    )
+                    command = _limited(unsaturated, low, high)
+                    excess = unsaturated - command
+            elif coefficients.back_calculation is not None:
+                integrator -= coefficients.back_calculation * excess
+            new_state.append(b1 * held - a1 * filtered + s2)
+            new_state.append(b2 * held - a2 * filtered)
+            results.append((integrator, unsaturated, command, excess))
+        (integrator_x, unsaturated_x, command_x, excess_x) = results[0]
+        (integrator_y, unsaturated_y, command_y, excess_y) = results[1]
+        self._notch_scalar = new_state
         self._integrator_x = integrator_x
         self._integrator_y = integrator_y
         self._last = sample

@@ -25,6 +25,8 @@ from ccc_common.amplifier import (
     AMPLIFIER_INPUT_MAX_V,
     AMPLIFIER_INPUT_MIN_V,
 )
+from ccc_controller.hysteresis import pi_model_problem
+from ccc_controller.notch import notch_problem
 
 
 def _per_axis_problem(
@@ -141,5 +143,85 @@ def validate_tracking_time_constant(
             f"tracking_time_constant = {tracking_time_constant!r} s is shorter than the sample "
             "period "
             f"dt = {dt!r} s; the back-calculation would over-correct, use >= dt (default 5 dt)"
+        )
+    return None
+
+
+def validate_notches(
+    frequency: ArrayLike, bandwidth: ArrayLike, depth: ArrayLike, dt: float
+) -> str | None:
+    """
+    Check the command notches per axis: frequency Hz (0 = off), -3 dB bandwidth Hz, depth.
+
+    Shape (2,), finite; for an axis whose frequency is not 0,
+
+    """
+    for name, unit, value in (
+        ("notch_frequency", "Hz", frequency),
+        ("notch_bandwidth", "Hz", bandwidth),
+        ("notch_depth", "(linear gain)", depth),
+    ):
+        problem = _per_axis_problem(name, unit, value, allow_batch=False, non_negative=True)
+        if problem is not None:
+            return problem
+    for axis, label in enumerate("xy"):
+        centre = float(np.asarray(frequency)[axis])
+        if centre == 0.0:
+            continue
+        problem = notch_problem(
+            centre,
+            float(np.asarray(bandwidth)[axis]),
+            float(np.asarray(depth)[axis]),
+            dt,
+            name=f"notch_{label}",
+        )
+        if problem is not None:
+            return problem
+    return None
+
+
+def validate_hysteresis(
+    enabled: bool,
+    thresholds: object,
+    weights: object,
+    position_gain: ArrayLike = (0.0, 0.0),
+) -> str | None:
+    """
+    Check the inverse-hysteresis feed-forward: the forward PI model per axis, and no double feed.
+
+    ``thresholds`` (V of amplifier input) and ``weights`` (m/V): per axis (x, y) a sequence each,
+    checked by ``ccc_controller.hysteresis.pi_model_problem`` whenever given. With ``enabled`` they
+    must be given and ``position_gain`` (V/m) must be 0: the inverse model replaces
+    ``ff_position_gain * P``.
+    """
+    if not isinstance(enabled, bool):
+        return f"hysteresis_feedforward must be a bool; got {enabled!r}"
+    if (thresholds is None) != (weights is None):
+        return "give hysteresis_thresholds and hysteresis_weights together"
+    if thresholds is not None:
+        try:
+            pairs = list(zip(thresholds, weights, strict=True))  # type: ignore[call-overload]
+        except (TypeError, ValueError):
+            pairs = []
+        if len(pairs) != 2:
+            return (
+                "hysteresis_thresholds and hysteresis_weights must hold one sequence per axis "
+                "(x, y)"
+            )
+        for label, (axis_thresholds, axis_weights) in zip("xy", pairs):
+            problem = pi_model_problem(axis_thresholds, axis_weights, name="hysteresis")
+            if problem is not None:
+                return problem.replace("_thresholds", f"_thresholds_{label}").replace(
+                    "_weights", f"_weights_{label}"
+                )
+    if not enabled:
+        return None
+    if thresholds is None:
+        return "hysteresis_feedforward needs hysteresis_thresholds and hysteresis_weights"
+    if np.any(np.asarray(position_gain, dtype=np.float64) != 0.0):
+        return (
+            "hysteresis_feedforward replaces ff_position_gain * P (both on would feed the "
+            f"position forward twice): set ff_position_gain_x/y to 0 (now "
+            f"{np.asarray(position_gain).tolist()} V/m) or hysteresis_feedforward to false"
         )
     return None

@@ -33,3 +33,26 @@ ccc_controller:
     ff_velocity_gain_y: 0.0     # V/(m/s)
     ff_position_gain_x: 0.0     # V/m
     ff_position_gain_y: 0.0     # V/m
+    # Notch on the feedback command (before the feed-forward and the limits): off by default.
+    notch_frequency_x: 0.0      # Hz, 0 = off; below control_rate / 2
+    notch_frequency_y: 0.0      # Hz
+    notch_bandwidth_x: 100.0    # Hz, -3 dB width
+    notch_bandwidth_y: 100.0    # Hz
+    notch_depth_x: 0.0          # linear gain at the centre (0 = full notch)
+    notch_depth_y: 0.0
+    # Inverse Prandtl-Ishlinskii feed-forward (replaces ff_position_gain * P): off by default. The
+    # forward model is the shipped stage's (ccc_sim.model.hysteresis_operators, in amplifier-input V).
+    hysteresis_feedforward: false
+    hysteresis_thresholds_x: [0.0, 0.833333, 1.666667, 2.5, 3.333333, 4.166667]   # V
+    hysteresis_thresholds_y: [0.0, 0.833333, 1.666667, 2.5, 3.333333, 4.166667]   # V
+    hysteresis_weights_x: [4.8e-06, 4.8e-07, 4.8e-07, 4.8e-07, 4.8e-07, 4.8e-07]  # m/V
+    hysteresis_weights_y: [4.8e-06, 4.8e-07, 4.8e-07, 4.8e-07, 4.8e-07, 4.8e-07]  # m/V
+    # The plant every gain set is checked against (linear stability of each axial loop, read-only):
+    # the shipped stage, ccc_sim/config/stage.yaml (100 * 60 um / 1000 V = 6e-6 m/V).
+    plant_gain_x: 6.0e-06       # m/V (read-only)
+    plant_gain_y: 6.0e-06       # m/V (read-only)
+    plant_resonance_x: 400.0    # Hz (read-only)
+    plant_resonance_y: 400.0    # Hz (read-only)
+    plant_damping_x: 0.03       # (read-only)
+    plant_damping_y: 0.03       # (read-only)
+    plant_delay: 0.0            # s besides the loop's one sample (read-only)

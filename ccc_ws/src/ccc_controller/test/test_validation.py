@@ -27,13 +27,18 @@ DT = 1e-3
 
 
 def _parameters(**changes: object) -> dict[str, object]:
+    # a stable set on the default plant ((kp + kd) g <= 0.02, (ki + kci) g <= 81 1/s); the new
+    # elements (notch, hysteresis feed-forward) at their defaults, off
     parameters: dict[str, object] = {
-        "kp_x": 8.0e4,
-        "kp_y": 9.0e4,
+        name: value for name, value in defaults(TABLE).items() if name in LAW_PARAMETERS
+    }
+    parameters.update({
+        "kp_x": 2.0e3,
+        "kp_y": 1.0e3,
         "ki_x": 8.0e6,
         "ki_y": 9.0e6,
-        "kd_x": 1.5e5,
-        "kd_y": 1.6e5,
+        "kd_x": 1.5e3,
+        "kd_y": 1.6e3,
         "kci_x": 4.0e6,
         "kci_y": 4.5e6,
         "cross_coupling": True,
@@ -48,7 +53,7 @@ def _parameters(**changes: object) -> dict[str, object]:
         "ff_velocity_gain_y": 110.0,
         "ff_position_gain_x": 1.6e5,
         "ff_position_gain_y": 1.7e5,
-    }
+    })
     parameters.update(changes)
     return parameters
 
@@ -97,7 +102,7 @@ def test_limits_must_be_ordered_finite_and_inside_the_amplifier_input() -> None:
 def test_a_complete_parameter_set_is_accepted_and_ints_count_as_floats() -> None:
     assert validate_controller_parameters(_parameters()) is None
     assert (
-        validate_controller_parameters(_parameters(kp_x=80000, u_max_x=10, ki_y=0), dt=DT) is None
+        validate_controller_parameters(_parameters(kp_x=2000, u_max_x=10, ki_y=0), dt=DT) is None
     )
     # names outside the controller's (the node's own parameters) are ignored
     assert (
@@ -165,7 +170,7 @@ def test_parameters_build_the_config_and_gains_and_round_trip() -> None:
         and config.estimator == "circle"
         and config.anti_windup == "conditional_integration"
     )
-    np.testing.assert_array_equal(gains.kd, [1.5e5, 1.6e5])
+    np.testing.assert_array_equal(gains.kd, [1.5e3, 1.6e3])
     np.testing.assert_array_equal(gains.kci, [4.0e6, 4.5e6])
     np.testing.assert_array_equal(config.u_min, [0.0, 0.5])
     np.testing.assert_array_equal(config.ff_position_gain, [1.6e5, 1.7e5])
@@ -179,7 +184,7 @@ def test_parameters_build_the_config_and_gains_and_round_trip() -> None:
 def test_defaults_flatten_to_valid_parameters() -> None:
     config = ControllerConfig(dt=DT)
     flat = parameters_from_config_and_gains(
-        config, Gains(kp=(1e5, 1e5), ki=(1e7, 1e7), kd=(0.0, 0.0))
+        config, Gains(kp=(1e3, 1e3), ki=(1e7, 1e7), kd=(0.0, 0.0))
     )
     assert validate_controller_parameters(flat, dt=DT) is None
     assert flat["tracking_time_constant"] == 5 * DT and flat["anti_windup"] == "back_calculation"
@@ -200,7 +205,11 @@ def test_the_node_parameter_table_declares_every_controller_parameter() -> None:
         for spec in TABLE
         if spec.name.startswith("kci")
     }
-    assert kci == {"kci_x": (5.0e6, 0.0, GAIN_LIMIT), "kci_y": (5.0e6, 0.0, GAIN_LIMIT)}
+    # the range ends at the bound of kci alone on the default stage with its resonance notched out
+    # (rigid: ki g dt < 2, 2 / (6e-6 m/V * 1 ms) = 3.33e8, rounded down to two digits)
+    assert kci == {"kci_x": (5.0e6, 0.0, 3.3e8), "kci_y": (5.0e6, 0.0, 3.3e8)}
+    ff = by_name(TABLE)["ff_velocity_gain_x"]
+    assert (ff.low, ff.high) == (0.0, GAIN_LIMIT)
 
 
 def test_building_from_rejected_parameters_raises_the_reason() -> None:
@@ -210,3 +219,88 @@ def test_building_from_rejected_parameters_raises_the_reason() -> None:
         parameters_from_config_and_gains(
             ControllerConfig(dt=DT), Gains(kp=np.ones((2, 2)), ki=(0.0, 0.0), kd=(0.0, 0.0))
         )
+
+
+def test_an_unstable_gain_set_is_refused_naming_the_gain_its_value_and_its_bound() -> None:
+    reason = validate_controller_parameters(_parameters(ki_x=4e7), dt=DT)
+    assert reason is not None and reason.startswith("ki_x = 4e+07 V/(m s) makes the x loop")
+    assert "configured stage (400 Hz, zeta 0.03, 6e-06 m/V)" in reason
+    bound = float(reason.split("stable up to ")[1].split()[0])
+    # ki_x at its bound with the set's kp_x, kd_x, kci_x: (bound + kci_x) g ~ 110 1/s
+    assert 1.0e7 < bound < 2.0e7
+    assert validate_controller_parameters(_parameters(ki_x=0.99 * bound), dt=DT) is None
+    reason = validate_controller_parameters(_parameters(kd_y=2e4), dt=DT)
+    assert reason is not None and reason.startswith("kd_y = 2e+04 V/m makes the y loop")
+    # PI alone: the cross-coupling gains do not count
+    assert validate_controller_parameters(
+        _parameters(kd_y=2e4, kci_x=4e7, cross_coupling=False), dt=DT
+    ) is None
+
+
+def test_the_notch_raises_the_bound_and_the_plant_parameters_set_it() -> None:
+    # ki g = 450 1/s (issue #11): unstable as is, stable with a 400 Hz notch on that axis
+    fast = {"ki_x": 7.5e7, "kci_x": 0.0, "kp_x": 0.0, "kd_x": 0.0}
+    assert "ki_x = 7.5e+07" in validate_controller_parameters(_parameters(**fast), dt=DT)
+    notched = _parameters(**fast, notch_frequency_x=400.0, notch_bandwidth_x=100.0)
+    assert validate_controller_parameters(notched, dt=DT) is None
+    # the same notch on a stage whose resonance is elsewhere does not help
+    moved = {**notched, "plant_resonance_x": 300.0}
+    assert "with the 400 Hz notch" in validate_controller_parameters(moved, dt=DT)
+    # a less sensitive stage (gain -20 %) takes 25 % more integral gain
+    assert "ki_x" in validate_controller_parameters(_parameters(ki_x=1.7e7), dt=DT)
+    assert validate_controller_parameters(
+        _parameters(ki_x=1.7e7, plant_gain_x=4.8e-6), dt=DT
+    ) is None
+
+
+@pytest.mark.parametrize(
+    "changes, words",
+    [
+        ({"notch_frequency_x": 600.0}, "below the Nyquist frequency"),
+        ({"notch_frequency_y": 400.0, "notch_depth_y": 1.0}, "notch_y depth"),
+        ({"notch_frequency_x": 400.0, "notch_bandwidth_x": 0.0}, "-3 dB"),
+        (
+            {"hysteresis_feedforward": True},
+            "hysteresis_feedforward replaces ff_position_gain * P",
+        ),
+        (
+            {"hysteresis_thresholds_x": (0.5, 1.0, 2.0, 3.0, 4.0, 5.0)},
+            "hysteresis_thresholds_x must start at 0 V",
+        ),
+        ({"hysteresis_weights_y": (1e-6,)}, "equal length"),
+        ({"hysteresis_weights_x": ["a"] * 6}, "hysteresis_weights_x must be a list of numbers"),
+    ],
+)
+def test_bad_notches_and_hysteresis_models_are_refused(changes, words) -> None:
+    reason = validate_controller_parameters(_parameters(**changes), dt=DT)
+    assert reason is not None and words in reason, reason
+
+
+def test_the_hysteresis_feedforward_builds_the_inverse_model() -> None:
+    config, _ = config_and_gains_from_parameters(
+        _parameters(hysteresis_feedforward=True, ff_position_gain_x=0, ff_position_gain_y=0), DT
+    )
+    (thresholds, weights), _ = config.inverse_hysteresis
+    # sum of the inverse weights = 1 / (sum of the forward ones) = 1 / 7.2e-6 m/V
+    assert abs(sum(weights) - 1.0 / 7.2e-6) < 1e-6 / 7.2e-6
+    assert thresholds[0] == 0.0 and len(thresholds) == 6
+
+
+def test_double_array_parameters_load_from_files_and_check_their_type() -> None:
+    import array
+
+    from ccc_common.parameter_table import file_problems, same_type
+    from ccc_controller.parameters import NODE_NAME, with_defaults
+
+    values = with_defaults({"hysteresis_weights_y": [5e-6, 5e-7, 1]})  # YAML int for a double
+    assert values["hysteresis_weights_y"] == (5e-6, 5e-7, 1.0)
+    spec = by_name(TABLE)["hysteresis_thresholds_x"]
+    assert spec.type_name == "double array" and spec.ros_default[0] == 0.0
+    assert same_type(spec.default, array.array("d", [0.0, 1.0]))  # as rclpy hands it over
+    assert not same_type(spec.default, ["0.0", "1.0"]) and not same_type(spec.default, [True])
+    problems = file_problems(TABLE, {"hysteresis_thresholds_x": [0.0, float("nan")]}, NODE_NAME)
+    assert problems and "every element must be finite" in problems[0]
+    # a file for another stage is range-checked against that stage's bounds, as the node does
+    assert with_defaults({"plant_gain_x": 1e-9, "kp_x": 8e7})["kp_x"] == 8e7
+    with pytest.raises(ValueError, match="kp_x=80000000.0: outside"):
+        with_defaults({"kp_x": 8e7})
