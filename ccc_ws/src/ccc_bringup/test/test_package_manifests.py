@@ -65,6 +65,8 @@ PIP_ONLY = {
     "compression": {"ccc_tools"},
     # NI's Python API (PyPI, MIT): the nidaqmx backend and its fake device server only
     "nidaqmx": {"ccc_stage_driver"},
+    # python-control (PyPI `control`, BSD-3-Clause): margins and frequency responses of the design
+    "control": {"ccc_commission"},
 }
 
 #: Test files that import a package their package.xml cannot name: a test_depend on it would close
@@ -298,10 +300,12 @@ def test_the_dependency_direction() -> None:
         "ccc_sim": {"ccc_common"},
         "ccc_stage_driver": {"ccc_common", "ccc_sim"},
         "ccc_tools": {"ccc_common", "ccc_paths", "ccc_controller", "ccc_sim"},
+        "ccc_commission": {"ccc_common", "ccc_paths", "ccc_controller", "ccc_sim"},
     }
     for package, expected in expected_exec.items():
         assert reachable(package, CODE_TAGS) == expected, package
-    assert reachable("ccc_bringup", CODE_TAGS) == set(PACKAGES) - {"ccc_bringup"}
+    # commissioning sits beside the bring-up: it talks to a running driver through its topics
+    assert reachable("ccc_bringup", CODE_TAGS) == set(PACKAGES) - {"ccc_bringup", "ccc_commission"}
     # the driver-only install: no path, controller, tool or bring-up code, no plotting
     driver = reachable("ccc_stage_driver", CODE_TAGS) | {"ccc_stage_driver"}
     keys = set().union(*(declared(p, CODE_TAGS) for p in driver))

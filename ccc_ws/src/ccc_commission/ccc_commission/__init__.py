@@ -1,0 +1,2 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Commissioning: identify a stage through the nodes and design its controller from the model."""

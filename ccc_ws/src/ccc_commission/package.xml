@@ -1,0 +1,31 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>ccc_commission</name>
+  <version>0.2.0</version>
+  <description>Commissioning a piezo stage: identification through the stage driver (frequency response, resonance, gain, delay, cross-coupling, hysteresis, creep) into a ccc_sim stage model, and a controller design from that model with stated margins.</description>
+  <maintainer email="ccc@example.org">ccc developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <buildtool_depend>python3-setuptools</buildtool_depend>
+
+  <exec_depend>ccc_common</exec_depend>
+  <exec_depend>ccc_controller</exec_depend>
+  <exec_depend>ccc_sim</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>ccc_stage_driver</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
