@@ -7,11 +7,12 @@ STAMP := $(VENV)/.installed
 WS := ccc_ws
 OUT ?= out
 RATE ?= 1000
+PROGRAM ?= examples/lettering.ngc
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 ENV = source $(VENV)/bin/activate && export AMENT_PREFIX_PATH=$$VIRTUAL_ENV && source $(WS)/install/setup.bash
 
-.PHONY: demo test build offline bench clean venv
+.PHONY: demo program commission test build offline bench clean venv
 
 venv: $(STAMP)
 $(STAMP): requirements.txt
@@ -27,6 +28,15 @@ build: $(STAMP)
 # The main job: the paper's experiment on the simulated stage, through the real nodes.
 demo: build
 	$(ENV) && python -m ccc_bringup.demo --out $(OUT) --rate $(RATE)
+
+# A program (G-code or CSV, PROGRAM=...) through the nodes, PI vs PI + cross-coupling, reported.
+program: build
+	$(ENV) && python -m ccc_bringup.demo --path-file $(PROGRAM) --out $(OUT)/program --rate $(RATE)
+
+# Commission a stage (here the simulated examples/stage_variant.yaml) through the driver:
+# identification, design from the identified model, the experiment with shipped vs designed gains.
+commission: build
+	$(ENV) && python -m ccc_bringup.commission --out $(OUT)/commission --rate $(RATE)
 
 # The same experiment with the ROS-free core only (no ROS graph).
 offline: $(STAMP)

@@ -14,6 +14,8 @@
   <exec_depend>ccc_controller</exec_depend>
   <exec_depend>ccc_stage_driver</exec_depend>
   <exec_depend>ccc_tools</exec_depend>
+  <exec_depend>ccc_commission</exec_depend>
+  <exec_depend>ccc_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

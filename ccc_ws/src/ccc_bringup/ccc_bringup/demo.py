@@ -21,6 +21,7 @@ processes as ``ccc_bringup`` does, with the same results.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 import os
 from pathlib import Path
 import random
@@ -28,7 +29,9 @@ import shutil
 import sys
 import threading
 import time
-from typing import Any, Optional, Sequence, Union
+from typing import Any, Mapping, Optional, Sequence, Union
+
+import yaml
 
 from ccc_bringup.launcher import start_suite, stop_all
 from ccc_bringup.suite import SUITE
@@ -107,21 +110,53 @@ def path_duration(path: PathChoice) -> float:
         raise RuntimeError(f"cannot run {path}: {error}") from None
 
 
+@dataclass(frozen=True)
+class RunSettings:
+    """What every run of one invocation shares."""
+
+    rate: float = 1000.0
+    seed: int = 0
+    #: the simulated stage (ccc_sim YAML) the driver runs; None: ccc_sim's shipped stage
+    stage_model: Optional[Path] = None
+    #: controller parameters on top of its shipped file (a designed file's values)
+    controller_values: Mapping[str, Any] = field(default_factory=dict)
+
+
+def controller_file_values(path: Path) -> dict[str, Any]:
+    """The ``ccc_controller`` section of a parameter file (``--params-file`` format)."""
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+        return dict(document["ccc_controller"]["ros__parameters"])
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as error:
+        raise RuntimeError(
+            f"{path}: not a ccc_controller parameter file ({error}); it needs "
+            "ccc_controller: ros__parameters: ..."
+        ) from None
+
+
 def run_overrides(
-    path: PathChoice, controller: str, rate: float, seed: int, duration: float, subscribers: int
+    path: PathChoice, controller: str, settings: RunSettings, duration: float, subscribers: int
 ) -> dict[str, dict[str, Any]]:
-    return {
-        "trajectory_publisher": {**path_overrides(path), "sample_rate": rate},
-        "ccc_controller": {"cross_coupling": controller == "pi+ccc", "control_rate": rate},
+    rate = settings.rate
+    driver: dict[str, Any] = {
+        "control_rate": rate,
+        "seed": settings.seed,
+        "duration": duration,
         # everyone who must see sample 0 is matched first (controller, recorder, progress), and
         # the start delay lets the recorder match the controller's topics as well
-        "stage_driver": {
+        "wait_for_subscribers": subscribers,
+        "start_delay": 1.5 if subscribers > 2 else 0.3,
+    }
+    if settings.stage_model is not None:
+        driver["model_file"] = str(settings.stage_model.resolve())
+    return {
+        "trajectory_publisher": {**path_overrides(path), "sample_rate": rate},
+        "ccc_controller": {
+            **settings.controller_values,
+            "cross_coupling": controller == "pi+ccc",
             "control_rate": rate,
-            "seed": seed,
-            "duration": duration,
-            "wait_for_subscribers": subscribers,
-            "start_delay": 1.5 if subscribers > 2 else 0.3,
         },
+        "stage_driver": driver,
     }
 
 
@@ -165,8 +200,7 @@ def show_done(name: str, samples: int, started: float) -> None:
 
 def run_all_composed(
     out: Path,
-    rate: float,
-    seed: int,
+    settings: RunSettings,
     presets: Sequence[PathChoice],
     controllers: Sequence[str],
     verbose: bool,
@@ -190,7 +224,7 @@ def run_all_composed(
         for preset, controller, duration, name in runs(presets, controllers):
             bag = fresh_bag(out, name)
             started = time.monotonic()
-            overrides = run_overrides(preset, controller, rate, seed, duration, subscribers=2)
+            overrides = run_overrides(preset, controller, settings, duration, subscribers=2)
             nodes, bus = compose(lockstep=True, overrides=overrides, record=str(bag))
             driver = nodes[-1]
             reported = [0]
@@ -199,7 +233,7 @@ def run_all_composed(
             def finished() -> bool:
                 if time.monotonic() - last_shown[0] > 0.25:
                     last_shown[0] = time.monotonic()
-                    show_progress(name, driver.k / rate, duration, reported)
+                    show_progress(name, driver.k / settings.rate, duration, reported)
                 if time.monotonic() - started > 30.0 + duration * RUN_TIMEOUT_FACTOR:
                     raise RuntimeError(
                         f"{name}: no progress past sample {driver.k}; {_stall_state(nodes)}"
@@ -240,8 +274,7 @@ def _stall_state(nodes: Sequence[Any]) -> str:
 
 def run_all(
     out: Path,
-    rate: float,
-    seed: int,
+    settings: RunSettings,
     presets: Sequence[PathChoice],
     controllers: Sequence[str],
     verbose: bool,
@@ -252,7 +285,7 @@ def run_all(
     try:
         for preset, controller, duration, name in runs(presets, controllers):
             bag = fresh_bag(out, name)
-            overrides = run_overrides(preset, controller, rate, seed, duration, subscribers=3)
+            overrides = run_overrides(preset, controller, settings, duration, subscribers=3)
             progress.reset()
             started = time.monotonic()
             processes = start_suite(
@@ -318,6 +351,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument(
         "--controller", choices=CONTROLLERS, action="append", help="only this controller"
     )
+    parser.add_argument(
+        "--stage-model",
+        type=Path,
+        help="the simulated stage to run (a ccc_sim stage YAML, e.g. an identified one); "
+        "default: ccc_sim's config/stage.yaml",
+    )
+    parser.add_argument(
+        "--controller-params",
+        type=Path,
+        help="a ccc_controller parameter file applied on top of the shipped one (e.g. the "
+        "design of ccc_commission)",
+    )
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
     parser.add_argument(
         "--processes",
@@ -336,14 +381,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     presets = [*(args.preset or ()), *(args.path_file or ())] or list(PRESETS)
     controllers = args.controller or CONTROLLERS
     try:
-        if args.processes:
-            bags = run_all(
-                args.out, args.rate, args.seed, presets, controllers, args.verbose
-            )
-        else:
-            bags = run_all_composed(
-                args.out, args.rate, args.seed, presets, controllers, args.verbose
-            )
+        settings = RunSettings(
+            args.rate,
+            args.seed,
+            args.stage_model,
+            controller_file_values(args.controller_params) if args.controller_params else {},
+        )
+        run = run_all if args.processes else run_all_composed
+        bags = run(args.out, settings, presets, controllers, args.verbose)
     except RuntimeError as exc:
         print(f"\nccc_run_experiment: {exc}", file=sys.stderr)
         return 1

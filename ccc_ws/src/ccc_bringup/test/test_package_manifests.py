@@ -305,7 +305,7 @@ def test_the_dependency_direction() -> None:
     for package, expected in expected_exec.items():
         assert reachable(package, CODE_TAGS) == expected, package
     # commissioning sits beside the bring-up: it talks to a running driver through its topics
-    assert reachable("ccc_bringup", CODE_TAGS) == set(PACKAGES) - {"ccc_bringup", "ccc_commission"}
+    assert reachable("ccc_bringup", CODE_TAGS) == set(PACKAGES) - {"ccc_bringup"}
     # the driver-only install: no path, controller, tool or bring-up code, no plotting
     driver = reachable("ccc_stage_driver", CODE_TAGS) | {"ccc_stage_driver"}
     keys = set().union(*(declared(p, CODE_TAGS) for p in driver))

@@ -227,8 +227,11 @@ class Fuzzer:
 
 
 def _typed_like(default: Any, value: Any) -> bool:
-    if isinstance(default, tuple):
-        return isinstance(value, list) and all(isinstance(v, str) for v in value) and bool(value)
+    if isinstance(default, tuple):  # a string or a double array
+        element = type(default[0]) if default else str
+        return isinstance(value, list) and bool(value) and all(
+            type(v) is element for v in value
+        )
     return type(default) is type(value)
 
 

@@ -37,9 +37,23 @@ def _section(relative: str, module: ModuleType) -> dict:
     return document[module.NODE_NAME]["ros__parameters"]
 
 
+#: shipped files that are not a node's defaults (a design, an example): their names and values
+#: must still be valid for the node
+VARIANTS = {
+    "ccc_commission/config/designed_controller.yaml": "ccc_controller.parameters",
+}
+
+
 def test_every_shipped_parameter_file_is_checked() -> None:
     shipped = {str(p.relative_to(SRC)) for p in SRC.glob("ccc_*/config/*.yaml")}
-    assert shipped - {"ccc_sim/config/stage.yaml"} == set(SHIPPED)  # stage.yaml: no node's file
+    # stage.yaml: no node's file
+    assert shipped - {"ccc_sim/config/stage.yaml"} == set(SHIPPED) | set(VARIANTS)
+
+
+@pytest.mark.parametrize("relative", sorted(VARIANTS))
+def test_shipped_variant_files_are_valid_for_their_node(relative: str) -> None:
+    module = importlib.import_module(VARIANTS[relative])
+    assert file_problems(module.TABLE, _section(relative, module), module.NODE_NAME) == []
 
 
 @pytest.mark.parametrize("relative", sorted(SHIPPED))

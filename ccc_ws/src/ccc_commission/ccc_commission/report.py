@@ -227,7 +227,7 @@ def summary_markdown(identification: Identification, params: StageParams,
         "| quantity | x | y | " + ("true | " if truth else "") + "in the twin |",
         "| --- | --- | --- | " + ("--- | " if truth else "") + "--- |",
     ]
-    twin = {
+    in_twin = {
         "static_gain_m_per_v": nominal_gain_m_per_volt(params),
         "small_signal_gain_m_per_v": hysteresis_operators(params).reversible_gain_m_per_v
         * params.amplifier_gain,
@@ -241,7 +241,7 @@ def summary_markdown(identification: Identification, params: StageParams,
         cells = [fmt.format(summary["axes"][axis][key] * scale) for axis in "xy"]
         if truth:
             cells.append(fmt.format(truth[key] * scale))
-        cells.append(fmt.format(twin[key] * scale))
+        cells.append(fmt.format(in_twin[key] * scale))
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     coupling = [f"{summary['coupling_x_to_y']:.5f}", f"{summary['coupling_y_to_x']:.5f}"]
     lines += [
