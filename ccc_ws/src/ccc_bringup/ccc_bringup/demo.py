@@ -92,19 +92,23 @@ def path_overrides(path: PathChoice) -> dict[str, Any]:
     return {"preset": path}
 
 
-def path_duration(path: PathChoice) -> float:
-    """The path's duration (s) as the trajectory publisher plans it from its shipped parameters."""
-    if not isinstance(path, Path):
-        return build_path(path).duration
+def path_duration(path: PathChoice, values: Optional[Mapping[str, Any]] = None) -> float:
+    """
+    The path's duration (s) as the trajectory publisher plans it.
+
+    From its shipped parameters with ``values`` (trajectory publisher parameters) on top.
+    """
     from ccc_common.parameter_table import defaults
-    from ccc_paths.parameters import TABLE
+    from ccc_paths.parameters import path_params_from_parameters, TABLE
     from ccc_paths.program_path import load_source, source_from_parameters
     from ccc_paths.toolpath import ProgramError
 
-    values = dict(defaults(TABLE), path_file=str(path))
+    parameters = {**defaults(TABLE), **(values or {}), **path_overrides(path)}
     try:
-        source = source_from_parameters(values)
+        if not isinstance(path, Path):
+            return build_path(path, path_params_from_parameters(parameters)).duration
         sensor_range = PresetParams().sensor_range
+        source = source_from_parameters(parameters)
         return load_source(source, (0.0, 0.0), (sensor_range, sensor_range)).duration
     except (ProgramError, ValueError) as error:
         raise RuntimeError(f"cannot run {path}: {error}") from None
@@ -118,8 +122,9 @@ class RunSettings:
     seed: int = 0
     #: the simulated stage (ccc_sim YAML) the driver runs; None: ccc_sim's shipped stage
     stage_model: Optional[Path] = None
-    #: controller parameters on top of its shipped file (a designed file's values)
-    controller_values: Mapping[str, Any] = field(default_factory=dict)
+    #: parameters per node on top of its shipped file (a designed controller file's values, a
+    #: circle's diameter): {"ccc_controller": {...}, "trajectory_publisher": {...}, ...}
+    node_values: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
 
 def controller_file_values(path: Path) -> dict[str, Any]:
@@ -149,20 +154,29 @@ def run_overrides(
     }
     if settings.stage_model is not None:
         driver["model_file"] = str(settings.stage_model.resolve())
+    extra = settings.node_values
     return {
-        "trajectory_publisher": {**path_overrides(path), "sample_rate": rate},
+        "trajectory_publisher": {
+            **extra.get("trajectory_publisher", {}),
+            **path_overrides(path),
+            "sample_rate": rate,
+        },
         "ccc_controller": {
-            **settings.controller_values,
+            **extra.get("ccc_controller", {}),
             "cross_coupling": controller == "pi+ccc",
             "control_rate": rate,
         },
-        "stage_driver": driver,
+        "stage_driver": {**extra.get("stage_driver", {}), **driver},
     }
 
 
-def runs(paths: Sequence[PathChoice], controllers: Sequence[str]):
+def runs(
+    paths: Sequence[PathChoice],
+    controllers: Sequence[str],
+    path_values: Optional[Mapping[str, Any]] = None,
+):
     for path in paths:
-        duration = path_duration(path)
+        duration = path_duration(path, path_values)
         label = path.stem if isinstance(path, Path) else path
         for controller in controllers:
             yield path, controller, duration, run_name(label, controller)
@@ -221,7 +235,9 @@ def run_all_composed(
         # second run's stage_driver gets "Publisher already registered" (harmless: same name)
         set_logger_level("rcl.logging_rosout", LoggingSeverity.ERROR)
     try:
-        for preset, controller, duration, name in runs(presets, controllers):
+        for preset, controller, duration, name in runs(
+            presets, controllers, settings.node_values.get("trajectory_publisher")
+        ):
             bag = fresh_bag(out, name)
             started = time.monotonic()
             overrides = run_overrides(preset, controller, settings, duration, subscribers=2)
@@ -283,7 +299,9 @@ def run_all(
     bags = []
     progress = Progress()
     try:
-        for preset, controller, duration, name in runs(presets, controllers):
+        for preset, controller, duration, name in runs(
+            presets, controllers, settings.node_values.get("trajectory_publisher")
+        ):
             bag = fresh_bag(out, name)
             overrides = run_overrides(preset, controller, settings, duration, subscribers=3)
             progress.reset()
@@ -385,7 +403,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             args.rate,
             args.seed,
             args.stage_model,
-            controller_file_values(args.controller_params) if args.controller_params else {},
+            {"ccc_controller": controller_file_values(args.controller_params)}
+            if args.controller_params
+            else {},
         )
         run = run_all if args.processes else run_all_composed
         bags = run(args.out, settings, presets, controllers, args.verbose)

@@ -84,6 +84,11 @@ class ControllerNode(Node):
         self.frame_id = declared["frame_id"]
         dt = 1.0 / self.control_rate
         self.plant_values = {name: value for name, value in declared.items() if "plant_" in name}
+        # read-only values the law is built with, besides the plant
+        self.fixed_values = {
+            **self.plant_values,
+            "hysteresis_initial_state": declared["hysteresis_initial_state"],
+        }
         table = table_for_plant(plants_from_parameters(self.plant_values), dt)
         law_table = [spec for spec in table if not spec.read_only]
         declare_table(self, law_table)
@@ -171,15 +176,15 @@ class ControllerNode(Node):
         current = self._law_values()
         changed = [name for name in values if current.get(name) != values[name]]
         return validate_controller_parameters(
-            {**self.plant_values, **values}, 1.0 / self.control_rate, changed
+            {**self.fixed_values, **values}, 1.0 / self.control_rate, changed
         )
 
     def _law_values(self) -> dict[str, Any]:
         """The law parameters as plain Python values, with the plant for the stability check."""
-        return {**self.plant_values, **_plain(parameter_values(self, LAW_PARAMETERS))}
+        return {**self.fixed_values, **_plain(parameter_values(self, LAW_PARAMETERS))}
 
     def _apply_parameters(self, values: Mapping[str, Any]) -> None:
-        values = {**self.plant_values, **values}
+        values = {**self.fixed_values, **values}
         config, gains = config_and_gains_from_parameters(values, 1.0 / self.control_rate)
         self.law.set_config(config)
         self.law.set_gains(gains)

@@ -20,6 +20,20 @@ so ``sum_j w'_j = 1 / S_n``: after a long monotone move the inverse's slope is t
 full forward slope. ``PI[PI^-1[y]] = y`` exactly (up to rounding) when both start from consistent
 operator states: all operators of both at rest at the same point (``z_i = u_0`` and ``z'_j = y_0``
 with ``y_0 = S_n u_0``; ``PlayOperators.settle``), e.g. 0 and 0.
+
+Initial state. A stack that was driven over its range and back to 0 V (``ccc_sim``'s reset state,
+eq. (H1) of docs/stage_model.md) sits on the descending branch: every forward operator at its
+upper edge, ``z_i = u + r_i = r_i``. The stage reads its position from there,
+``P = PI[u] - C`` with the offset
+
+    C = sum_{i=0..n} w_i r_i                                                       (m)
+
+(``descending_offset``), so ``P = 0`` at 0 V. The inverse consistent with that state takes
+``y = P + C`` and starts with its own operators on their upper edges, ``z'_j = y_0 + r'_j``
+(``PlayOperators.descend``); then ``PI[PI^-1[P + C]] - C = P`` from the first sample on, and
+``u_0 = sum_j w'_j (C + r'_j) = 0`` at ``P_0 = 0``. Started at rest instead ("virgin", all
+operators at ``y_0``), the inverse expects a loop that the stage is not on: after the first
+large move the stage lags the target by ``C``.
 """
 
 from __future__ import annotations
@@ -27,11 +41,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 import math
+from typing import Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
+
+#: Where the inverse model's play operators start (module docstring): "descending" (after a full
+#: up/down cycle, ``ccc_sim``'s reset state) or "virgin" (all at rest at the first reference).
+HYSTERESIS_INITIAL_STATES: Final[tuple[str, ...]] = ("descending", "virgin")
 
 
 def pi_model_problem(
@@ -95,13 +114,30 @@ def inverse_parameters(
     return inverse_thresholds, inverse_weights
 
 
+def descending_offset(thresholds: ArrayLike, weights: ArrayLike) -> float:
+    """
+    ``C = sum_i w_i r_i`` (m): the forward model's output at 0 V on the descending branch.
+
+    ``thresholds`` V, ``weights`` m/V; the sum runs in operator order (same bits everywhere).
+    ``ValueError`` with the reason when the forward model is not invertible.
+    """
+    problem = pi_model_problem(thresholds, weights)
+    if problem is not None:
+        raise ValueError(problem)
+    total = 0.0
+    for threshold, weight in zip(np.asarray(thresholds).tolist(), np.asarray(weights).tolist()):
+        total += float(weight) * float(threshold)
+    return total
+
+
 @dataclass
 class PlayOperators:
     """
     A weighted sum of play operators with state, on Python floats: ``sum_i w_i F_{r_i}``.
 
     ``thresholds`` (input units, ascending, first 0), ``weights`` (output per input unit). The
-    state ``z_i`` starts at 0; ``settle(x)`` puts every operator at rest at ``x`` (``z_i = x``).
+    state ``z_i`` starts at 0; ``settle(x)`` puts every operator at rest at ``x`` (``z_i = x``),
+    ``descend(x)`` on its upper edge at ``x`` (``z_i = x + r_i``, the descending branch).
     The sum runs in operator order, so the same numbers give the same bits wherever they run.
     """
 
@@ -121,6 +157,10 @@ class PlayOperators:
     def settle(self, value: float) -> None:
         """Every operator at rest at ``value``: ``z_i = value``."""
         self.state = [float(value)] * len(self.thresholds)
+
+    def descend(self, x: float) -> None:
+        """All operators on their upper edges after a long descent to ``x``: ``z_i = x + r_i``."""
+        self.state = [float(x) + threshold for threshold in self.thresholds]
 
     def output(self) -> float:
         """``sum_i w_i z_i`` of the present state."""

@@ -69,7 +69,11 @@ from ccc_controller.contour import (
     ESTIMATORS,
     signed_contour_error,
 )
-from ccc_controller.hysteresis import inverse_parameters
+from ccc_controller.hysteresis import (
+    descending_offset,
+    HYSTERESIS_INITIAL_STATES,
+    inverse_parameters,
+)
 from ccc_controller.notch import Coefficients, IDENTITY, notch_coefficients
 from ccc_controller.validation import (
     validate_feedforward,
@@ -162,6 +166,11 @@ class ControllerConfig:
     ``hysteresis_thresholds`` (V of amplifier input, per axis a sequence, ascending, first 0) and
     ``hysteresis_weights`` (m/V), instead of ``ff_position_gain * P`` (which must then be 0: both
     would feed the position forward twice); ``ff_velocity_gain`` still adds.
+    ``hysteresis_initial_state``: where the inverse's play operators start, at ``reset()`` and when
+    the model is switched on or changed (``ccc_controller.hysteresis``, module docstring):
+    ``"descending"`` (the stack after a full 0..V..0 cycle, ``ccc_sim``'s reset state: the inverse
+    runs on ``P + C``, ``C = sum_i w_i r_i`` m, its operators on their upper edges ``z'_j = P_0 +
+    C + r'_j``) or ``"virgin"`` (all operators at rest at the first reference, ``z'_j = P_0``).
 
     ``tracking_time_constant=None`` resolves to the default at construction and the field then
     holds that number, so ``dataclasses.replace(config, dt=...)`` keeps it (and rejects it if below
@@ -184,6 +193,7 @@ class ControllerConfig:
     hysteresis_feedforward: bool = False
     hysteresis_thresholds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     hysteresis_weights: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    hysteresis_initial_state: str = "descending"
 
     def __post_init__(self) -> None:
         if (
@@ -197,6 +207,11 @@ class ControllerConfig:
             raise ValueError(f"cross_coupling must be a bool; got {self.cross_coupling!r}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {self.estimator!r}; choose one of {ESTIMATORS}")
+        if self.hysteresis_initial_state not in HYSTERESIS_INITIAL_STATES:
+            raise ValueError(
+                f"unknown hysteresis_initial_state {self.hysteresis_initial_state!r}; choose one "
+                f"of {HYSTERESIS_INITIAL_STATES}"
+            )
         if self.anti_windup not in ANTI_WINDUP_MODES:
             raise ValueError(
                 f"unknown anti_windup {self.anti_windup!r}; choose one of {ANTI_WINDUP_MODES}"
@@ -283,23 +298,31 @@ class ControllerConfig:
 
     @property
     def inverse_hysteresis(self) -> tuple[_InverseModel, _InverseModel] | None:
-        """Per axis ``(r', w')`` of the inverse PI model (floats), None unless it is on."""
+        """
+        Per axis ``(r', w', C)`` of the inverse PI model (floats), None unless it is on.
+
+        ``C`` (m) is the input offset of the descending start, None for the virgin start.
+        """
         if not self.hysteresis_feedforward:
             return None
+        descending = self.hysteresis_initial_state == "descending"
         return tuple(  # type: ignore[return-value]
-            _inverse_model(thresholds, weights)
+            _inverse_model(thresholds, weights, descending)
             for thresholds, weights in zip(
                 self.hysteresis_thresholds, self.hysteresis_weights  # type: ignore[arg-type]
             )
         )
 
 
-_InverseModel = tuple[tuple[float, ...], tuple[float, ...]]
+_InverseModel = tuple[tuple[float, ...], tuple[float, ...], float | None]
 
 
-def _inverse_model(thresholds: tuple[float, ...], weights: tuple[float, ...]) -> _InverseModel:
+def _inverse_model(
+    thresholds: tuple[float, ...], weights: tuple[float, ...], descending: bool
+) -> _InverseModel:
     inverse_thresholds, inverse_weights = inverse_parameters(thresholds, weights)
-    return tuple(inverse_thresholds.tolist()), tuple(inverse_weights.tolist())
+    offset = descending_offset(thresholds, weights) if descending else None
+    return tuple(inverse_thresholds.tolist()), tuple(inverse_weights.tolist()), offset
 
 
 def _check_initial_output(
@@ -377,7 +400,7 @@ class _Coefficients:
     ff_velocity_gain: FloatArray | None
     # (b0, b1, b2, a1, a2), each (B, 2); None when no axis has a notch
     notch: tuple[FloatArray, ...] | None = None
-    # per axis (r', w') of the inverse PI model; None unless the hysteresis feed-forward is on
+    # per axis (r', w', C) of the inverse PI model; None unless the hysteresis feed-forward is on
     hysteresis: tuple[_InverseModel, _InverseModel] | None = None
 
 
@@ -645,18 +668,25 @@ def _hysteresis_step(
     reference: FloatArray,
 ) -> tuple[FloatArray, _PlayState]:
     """
-    ``PI^-1[P]`` (V) of the ``(B, 2)`` reference ``P`` (m) and the advanced play states.
+    ``PI^-1[y]`` (V) of the ``(B, 2)`` reference ``P`` (m) and the advanced play states.
 
-    Per axis, operator after operator: ``z'_j = max(P - r'_j, min(P + r'_j, z'_j))`` (written as
-    the scalar path's two comparisons), ``u = (0 + w'_0 z'_0) + w'_1 z'_1 + ...``. ``state`` None:
-    every operator at rest at ``P`` (``hysteresis.PlayOperators.settle``). Stepping twice with the
-    same ``P`` changes nothing, so this also reads the present output.
+    Per axis ``y = P`` (virgin start, ``C`` None) or ``y = P + C`` (descending start, ``C = sum_i
+    w_i r_i`` m), then operator after operator: ``z'_j = max(y - r'_j, min(y + r'_j, z'_j))``
+    (written as the scalar path's two comparisons), ``u = (0 + w'_0 z'_0) + w'_1 z'_1 + ...``.
+    ``state`` None: every operator at rest at ``y`` (virgin, ``hysteresis.PlayOperators.settle``)
+    or on its upper edge ``z'_j = y + r'_j`` (descending, ``PlayOperators.descend``). Stepping
+    twice with the same ``P`` changes nothing, so this also reads the present output.
     """
     output = np.empty(reference.shape)
     advanced: _PlayState = []
-    for axis, (thresholds, weights) in enumerate(models):
-        position = reference[:, axis]
-        plays = state[axis] if state is not None else [position] * len(thresholds)
+    for axis, (thresholds, weights, offset) in enumerate(models):
+        position = reference[:, axis] if offset is None else reference[:, axis] + offset
+        if state is not None:
+            plays = state[axis]
+        elif offset is None:
+            plays = [position] * len(thresholds)
+        else:
+            plays = [position + threshold for threshold in thresholds]
         total = np.zeros(reference.shape[0])
         new_plays = []
         for threshold, weight, play in zip(thresholds, weights, plays):
@@ -680,9 +710,16 @@ def _scalar_hysteresis_step(
     """``_hysteresis_step`` on floats, operation for operation."""
     outputs = []
     advanced: _ScalarPlayState = []
-    for axis, (thresholds, weights) in enumerate(models):
+    for axis, (thresholds, weights, offset) in enumerate(models):
         position = position_x if axis == 0 else position_y
-        plays = state[axis] if state is not None else [position] * len(thresholds)
+        if offset is not None:
+            position = position + offset
+        if state is not None:
+            plays = state[axis]
+        elif offset is None:
+            plays = [position] * len(thresholds)
+        else:
+            plays = [position + threshold for threshold in thresholds]
         total = 0.0
         new_plays = []
         for threshold, weight, play in zip(thresholds, weights, plays):
@@ -913,7 +950,8 @@ class CrossCouplingController:
         ``u_ff,old - u_ff,new`` (the identity with no state where a notch was off). A notch
         switched off entirely hands its predicted deviation ``N[x] - x`` to the integrator. The
         inverse-hysteresis model keeps its operators while its parameters stay; a new or changed
-        one starts at rest at the last reference.
+        one starts at the last reference in ``hysteresis_initial_state`` (on the descending branch
+        or at rest), its output change absorbed like any other feed-forward change.
         """
         old_models = self._coefficients.hysteresis
         new_models = coefficients.hysteresis

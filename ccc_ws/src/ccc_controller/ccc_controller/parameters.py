@@ -43,6 +43,7 @@ from ccc_common.parameter_table import (
 )
 from ccc_common.parameter_table import with_defaults as table_with_defaults
 from ccc_controller.contour import ESTIMATORS
+from ccc_controller.hysteresis import HYSTERESIS_INITIAL_STATES
 from ccc_controller.law import ANTI_WINDUP_MODES, ControllerConfig, Gains
 from ccc_controller.notch import notch_coefficients
 from ccc_controller.stability import (
@@ -262,6 +263,16 @@ TABLE: ParameterTable = (
         unit="s",
         low=0.0,
         high=0.1,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "hysteresis_initial_state",
+        "descending",
+        "where the inverse hysteresis model's play operators start (at reset and when the "
+        "feed-forward is switched on): descending = after a full 0..V..0 cycle (ccc_sim's "
+        "power-on state, a stack that was driven over its range: position offset "
+        "-sum w_i r_i at 0 V), virgin = all at rest at the first reference",
+        choices=HYSTERESIS_INITIAL_STATES,
         read_only=True,
     ),
     ParameterSpec(
@@ -491,7 +502,8 @@ def validate_controller_parameters(
     Check the node's law parameters (``LAW_PARAMETERS``); return the reason or None.
 
     Every law parameter must be present (other names, such as read-only ones, are ignored except
-    ``plant_*`` and ``control_rate``, which default to the table's); types and choices come from
+    ``plant_*``, ``control_rate`` and ``hysteresis_initial_state``, which default to the table's);
+    types and choices come from
     :data:`TABLE` (an int is accepted for a float, a bool or a string is not); then the physics:
     gains >= 0 and finite, limits ordered and inside the amplifier input range, feed-forward,
     notches below the Nyquist frequency, the inverse-hysteresis model (and not together with
@@ -503,6 +515,12 @@ def validate_controller_parameters(
     missing = [name for name in LAW_PARAMETERS if name not in params]
     if missing:
         return f"missing controller parameters {missing}; declare all of {list(LAW_PARAMETERS)}"
+    if "hysteresis_initial_state" in params:
+        problem = _type_problem(
+            _SPECS["hysteresis_initial_state"], params["hysteresis_initial_state"]
+        )
+        if problem:
+            return problem
     specs = by_name(LAW_TABLE)
     for name in LAW_PARAMETERS:
         value = params[name]
@@ -597,6 +615,7 @@ def config_and_gains_from_parameters(
         hysteresis_feedforward=bool(params["hysteresis_feedforward"]),
         hysteresis_thresholds=_axis_arrays(params, "hysteresis_thresholds"),
         hysteresis_weights=_axis_arrays(params, "hysteresis_weights"),
+        hysteresis_initial_state=str(_value(params, "hysteresis_initial_state")),
     )
     gains = Gains(
         kp=_axis_pair(params, "kp"),

@@ -47,6 +47,9 @@ ccc_controller:
     hysteresis_thresholds_y: [0.0, 0.833333, 1.666667, 2.5, 3.333333, 4.166667]   # V
     hysteresis_weights_x: [4.8e-06, 4.8e-07, 4.8e-07, 4.8e-07, 4.8e-07, 4.8e-07]  # m/V
     hysteresis_weights_y: [4.8e-06, 4.8e-07, 4.8e-07, 4.8e-07, 4.8e-07, 4.8e-07]  # m/V
+    # Where the inverse's play operators start (read-only): descending = after a full 0..V..0
+    # cycle, ccc_sim's power-on state; virgin = all at rest at the first reference.
+    hysteresis_initial_state: descending
     # The plant every gain set is checked against (linear stability of each axial loop, read-only):
     # the shipped stage, ccc_sim/config/stage.yaml (100 * 60 um / 1000 V = 6e-6 m/V).
     plant_gain_x: 6.0e-06       # m/V (read-only)

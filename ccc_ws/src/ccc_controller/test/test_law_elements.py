@@ -33,7 +33,9 @@ def same_bits(fast, numpy_path) -> bool:
     return all(np.asarray(a).tobytes() == np.asarray(b).tobytes() for a, b in pairs)
 
 
-def elements_config(rng, anti_windup: str, notch: str, hysteresis: bool) -> ControllerConfig:
+def elements_config(
+    rng, anti_windup: str, notch: str, hysteresis: bool, start: str = "descending"
+) -> ControllerConfig:
     u_min = rng.uniform(0.0, 2.0, 2)
     frequency = {"off": (0.0, 0.0), "x": (400.0, 0.0), "both": (400.0, 310.0)}[notch]
     return ControllerConfig(
@@ -50,6 +52,7 @@ def elements_config(rng, anti_windup: str, notch: str, hysteresis: bool) -> Cont
         hysteresis_feedforward=hysteresis,
         hysteresis_thresholds=THRESHOLDS,
         hysteresis_weights=WEIGHTS,
+        hysteresis_initial_state=start,
     )
 
 
@@ -72,12 +75,15 @@ def random_sample(rng, k: int):
     return reference, rng.normal(0.0, 1e-4, 2), tangent, np.float64(0.0), reference - error
 
 
-@pytest.mark.parametrize("hysteresis", [False, True], ids=["ff", "hysteresis"])
+@pytest.mark.parametrize("hysteresis", ["ff", "descending", "virgin"])
 @pytest.mark.parametrize("notch", ["off", "x", "both"])
 @pytest.mark.parametrize("anti_windup", ANTI_WINDUP_MODES)
 def test_scalar_path_equals_numpy_path_bit_for_bit(anti_windup, notch, hysteresis):
     rng = np.random.default_rng(zlib.crc32(f"{anti_windup} {notch} {hysteresis}".encode()))
-    config, gains = elements_config(rng, anti_windup, notch, hysteresis), random_gains(rng)
+    on = hysteresis != "ff"
+    start = hysteresis if on else "descending"
+    config = elements_config(rng, anti_windup, notch, on, start)
+    gains = random_gains(rng)
     fast = CrossCouplingController(config, gains)
     numpy_path = CrossCouplingController(config, gains, batch=1)
     saturated = 0
@@ -99,6 +105,7 @@ def test_switching_the_elements_mid_run_stays_bit_for_bit():
         30: lambda c: replace(c, notch_frequency=(400.0, 0.0)),
         60: lambda c: replace(c, notch_frequency=(350.0, 300.0), notch_depth=(0.1, 0.0)),
         90: lambda c: replace(c, ff_position_gain=(0.0, 0.0), hysteresis_feedforward=True),
+        105: lambda c: replace(c, hysteresis_initial_state="virgin"),  # restarts the model
         120: lambda c: replace(c, notch_frequency=(0.0, 300.0)),
         150: lambda c: replace(c, notch_frequency=(0.0, 0.0)),
         180: lambda c: replace(c, hysteresis_feedforward=False),
@@ -148,10 +155,23 @@ def _held_commands(controller, count: int = 3, k: int = 399):
         {"notch_frequency": (350.0, 300.0), "notch_depth": (0.3, 0.0)},  # changed
         {"notch_frequency": (0.0, 0.0)},  # off
         {"ff_position_gain": (0.0, 0.0), "hysteresis_feedforward": True},  # hysteresis on
+        {
+            "ff_position_gain": (0.0, 0.0),
+            "hysteresis_feedforward": True,
+            "hysteresis_initial_state": "virgin",
+        },
         {"ff_position_gain": (2e5, 1e5)},  # feed-forward gain through a notch
         {"hysteresis_feedforward": False, "_base": {"hysteresis_feedforward": True}},
     ],
-    ids=["notch on", "notch changed", "notch off", "hysteresis on", "ff gain", "hysteresis off"],
+    ids=[
+        "notch on",
+        "notch changed",
+        "notch off",
+        "hysteresis on",
+        "virgin hysteresis on",
+        "ff gain",
+        "hysteresis off",
+    ],
 )
 def test_switching_is_bumpless(change):
     base = dataclasses.replace(
@@ -241,6 +261,7 @@ def test_hysteresis_feedforward_is_the_inverse_model_and_inverts_the_stage_model
         hysteresis_feedforward=True,
         hysteresis_thresholds=THRESHOLDS,
         hysteresis_weights=WEIGHTS,
+        hysteresis_initial_state="virgin",  # the operators at rest, as PlayOperators.settle
     )
     zero = Gains(kp=(0.0, 0.0), ki=(0.0, 0.0), kd=(0.0, 0.0))
     controller = CrossCouplingController(config, zero)

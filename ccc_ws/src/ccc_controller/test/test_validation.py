@@ -280,10 +280,27 @@ def test_the_hysteresis_feedforward_builds_the_inverse_model() -> None:
     config, _ = config_and_gains_from_parameters(
         _parameters(hysteresis_feedforward=True, ff_position_gain_x=0, ff_position_gain_y=0), DT
     )
-    (thresholds, weights), _ = config.inverse_hysteresis
+    (thresholds, weights, offset), _ = config.inverse_hysteresis
     # sum of the inverse weights = 1 / (sum of the forward ones) = 1 / 7.2e-6 m/V
     assert abs(sum(weights) - 1.0 / 7.2e-6) < 1e-6 / 7.2e-6
     assert thresholds[0] == 0.0 and len(thresholds) == 6
+    # the default start is the descending branch: C = sum w_i r_i = 4.8e-7 m/V * 12.5 V = 6 um
+    assert config.hysteresis_initial_state == "descending"
+    assert abs(offset - 6.0e-6) < 1e-12
+    virgin, _ = config_and_gains_from_parameters(
+        _parameters(
+            hysteresis_feedforward=True,
+            ff_position_gain_x=0,
+            ff_position_gain_y=0,
+            hysteresis_initial_state="virgin",
+        ),
+        DT,
+    )
+    assert virgin.inverse_hysteresis[0][2] is None
+    reason = validate_controller_parameters(
+        _parameters(hysteresis_initial_state="ascending"), dt=DT
+    )
+    assert reason is not None and "hysteresis_initial_state must be one of" in reason, reason
 
 
 def test_double_array_parameters_load_from_files_and_check_their_type() -> None:
