@@ -34,8 +34,8 @@ PATHS = (
 )
 
 
-def configurations(noise_shaping: bool) -> dict[str, dict[str, Any]]:
-    designed = controller_file_values(Path(DESIGNED))
+def configurations(noise_shaping: bool, design_file: Path) -> dict[str, dict[str, Any]]:
+    designed = controller_file_values(design_file)
     driver = {"dac_noise_shaping": True} if noise_shaping else {}
     return {
         "shipped gains": {"ccc_controller": {}},
@@ -60,10 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stage-model", type=Path, help="the stage the driver runs")
     parser.add_argument("--noise-shaping", action="store_true", help="designed: shaped DAC output")
     parser.add_argument("--only", help="run only configurations whose name contains this")
+    parser.add_argument(
+        "--design", type=Path, default=Path(DESIGNED), help="the designed controller file"
+    )
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for config, node_values in configurations(args.noise_shaping).items():
+    for config, node_values in configurations(args.noise_shaping, args.design).items():
         if args.only and args.only not in config:
             continue
         for path_name, path_values, presets in PATHS:

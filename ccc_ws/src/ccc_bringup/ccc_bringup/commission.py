@@ -11,7 +11,8 @@ Commission a stage end to end: identify it through the driver, design from the m
    delay, position/velocity/inverse-hysteresis feed-forward; a ``--params-file`` for the
    controller.
 3. **Run** the paper's experiment through the nodes (lockstep, :mod:`ccc_bringup.demo`) with the
-   shipped gains and with the design, on the same stage, and report both.
+   shipped gains and with the design (plus the driver's noise-shaped DAC output), on the same
+   stage, and report both.
 
 On the simulated stage (``make commission``) the driver is started here with ``--stage-model`` as
 its stage (by default ``examples/stage_variant.yaml``, a stage the design never sees: only the
@@ -111,10 +112,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         common = ["--rate", str(args.rate), "--stage-model", str(stage)]
         print("3. the paper's experiment on this stage, shipped gains", flush=True)
         code = demo.main([*common, "--out", str(args.out / "shipped")])
-        print("   ... and designed from the identified model", flush=True)
+        print("   ... and designed from the identified model, DAC output noise-shaped", flush=True)
         code = code or demo.main(
             [*common, "--out", str(args.out / "designed"), "--controller-params",
-             str(controller_file)]
+             str(controller_file), "--noise-shaping"]
         )
     except RuntimeError as error:
         print(f"ccc_commission: {error}", file=sys.stderr)

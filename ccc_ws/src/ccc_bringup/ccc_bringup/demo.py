@@ -381,6 +381,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         help="a ccc_controller parameter file applied on top of the shipped one (e.g. the "
         "design of ccc_commission)",
     )
+    parser.add_argument(
+        "--noise-shaping",
+        action="store_true",
+        help="the stage driver's noise-shaped DAC output (dac_noise_shaping)",
+    )
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
     parser.add_argument(
         "--processes",
@@ -403,9 +408,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             args.rate,
             args.seed,
             args.stage_model,
-            {"ccc_controller": controller_file_values(args.controller_params)}
-            if args.controller_params
-            else {},
+            {
+                "ccc_controller": (
+                    controller_file_values(args.controller_params)
+                    if args.controller_params
+                    else {}
+                ),
+                "stage_driver": {"dac_noise_shaping": True} if args.noise_shaping else {},
+            },
         )
         run = run_all if args.processes else run_all_composed
         bags = run(args.out, settings, presets, controllers, args.verbose)

@@ -56,11 +56,14 @@ from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_common.stamps import NS_PER_S
 from ccc_stage_driver.backend import BackendFault, BackendUnavailable, make_backend, StageBackend
+from ccc_stage_driver.noise_shaping import dac_grid, DacGrid, NoiseShapedQuantizer
 from ccc_stage_driver.parameters import (
     guard_config_from_parameters,
     GUARD_PARAMETERS,
     GUARD_TABLE,
     NODE_NAME,
+    NOISE_SHAPING_PARAMETERS,
+    NOISE_SHAPING_TABLE,
     sensor_limits_from_parameters,
     TABLE,
     validate_guard_parameters,
@@ -113,6 +116,14 @@ class StageDriver(LifecycleNode):
         self.monitor = SensorMonitor(sensor_limits_from_parameters(guard_values))
         install_validated_parameters(
             self, GUARD_TABLE, validate_guard_parameters, self._apply_guard
+        )
+        # the DAC's code grid is known once the backend is configured; the shaper follows
+        # dac_noise_shaping live (the ranges in the table are all it needs checked)
+        self._dac_grid: Optional[DacGrid] = None
+        self.shaper: Optional[NoiseShapedQuantizer] = None
+        self._shaping_values = parameter_values(self, NOISE_SHAPING_PARAMETERS)
+        install_validated_parameters(
+            self, NOISE_SHAPING_TABLE, lambda _values: None, self._apply_shaping
         )
         self.backend: Optional[StageBackend] = None
         self.active = False
@@ -187,6 +198,7 @@ class StageDriver(LifecycleNode):
             backend = make_backend(
                 self.backend_name, self.control_rate, self._declared, self.guard.output
             )
+            self._dac_grid = dac_grid(self.backend_name, self._declared)
             backend.connect()
             backend.write(self.guard.output)
             first = backend.sample()
@@ -202,6 +214,7 @@ class StageDriver(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.monitor.reset()
         self.backend = backend
+        self._build_shaper()
         # the simulated stage does not move between samples: this reading is its sample 0 (a
         # second read would advance it a period); a hardware-timed one waits for its clock
         self._configure_reading = (
@@ -261,6 +274,8 @@ class StageDriver(LifecycleNode):
             return
         dt = self.period_ns / NS_PER_S
         steps = 0
+        if self.shaper is not None:  # the ramp ends exactly on the safe value: unshaped
+            self.shaper.reset()
         try:
             while not self.guard.at_safe_value() and steps < MAX_RAMP_SAMPLES:
                 backend.write(self.guard.ramp_to_safe(dt))
@@ -326,6 +341,47 @@ class StageDriver(LifecycleNode):
     def _apply_guard(self, values: Mapping[str, Any]) -> None:
         self.guard.config = guard_config_from_parameters(values)
         self.monitor.limits = sensor_limits_from_parameters(values)
+        self._build_shaper()  # its output range is the guard's
+
+    def _apply_shaping(self, values: Mapping[str, Any]) -> None:
+        self._shaping_values = dict(values)
+        self._build_shaper()
+
+    def _build_shaper(self) -> None:
+        """The noise-shaped DAC output, from zero error (None: off, or no DAC grid yet)."""
+        values = self._shaping_values
+        self.shaper = None
+        if not values["dac_noise_shaping"] or self._dac_grid is None:
+            return
+        grid = self._dac_grid
+        try:
+            self.shaper = NoiseShapedQuantizer(
+                grid.lsb_v,
+                grid.low_v,
+                grid.high_v,
+                float(values["noise_shaping_frequency"]),
+                float(values["noise_shaping_radius"]),
+                self.period_ns / NS_PER_S,
+                output_min=self.guard.config.u_min,
+                output_max=self.guard.config.u_max,
+            )
+        except ValueError as exc:
+            self.get_logger().error(f"DAC noise shaping off: {exc}")
+
+    def _to_dac(self, volts: np.ndarray) -> np.ndarray:
+        """
+        The guarded output as written: noise-shaped while commands are followed.
+
+        A ramp to the safe value (stale commands, a fault) is written unshaped, so that it ends
+        exactly on the safe value; the shaper restarts from zero error afterwards.
+        """
+        shaper = self.shaper
+        if shaper is None:
+            return volts
+        if self.guard.state in (GuardState.STALE, GuardState.FAULT):
+            shaper.reset()
+            return volts
+        return shaper(volts)
 
     def _stage_time_ns(self, k: int) -> int:
         return round(k * self.period_ns)
@@ -415,7 +471,7 @@ class StageDriver(LifecycleNode):
         if k in self._published_at:
             self.latencies.append(time.monotonic() - self._published_at[k])
         if self.mode == "lockstep" and k == self.k and not self.finished and self.backend:
-            self.backend.write(self.guard.update(now_s, 1.0 / self.control_rate))
+            self.backend.write(self._to_dac(self.guard.update(now_s, 1.0 / self.control_rate)))
             self.k += 1
             self._sample_and_publish()
 
@@ -474,7 +530,9 @@ class StageDriver(LifecycleNode):
         now_s = self.get_clock().now().nanoseconds / NS_PER_S
         if self.backend is not None:
             try:
-                self.backend.write(self.guard.update(now_s, self.period_ns / NS_PER_S))
+                self.backend.write(
+                    self._to_dac(self.guard.update(now_s, self.period_ns / NS_PER_S))
+                )
             except BackendFault as exc:
                 self._fault(f"{self.backend_name} backend: {exc}")
 
@@ -544,6 +602,7 @@ class StageDriver(LifecycleNode):
             stage_time=self._stage_time_ns(self.k) / NS_PER_S,
             output_x=self.guard.output[0],
             output_y=self.guard.output[1],
+            dac_noise_shaping=self.shaper is not None,
         )
         if self.latencies:
             p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99]) * 1e3

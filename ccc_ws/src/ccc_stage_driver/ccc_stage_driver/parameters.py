@@ -110,6 +110,35 @@ GUARD_PARAMETERS = tuple(names(GUARD_TABLE))
 
 INITIAL_STATES = ("active", "inactive", "unconfigured")
 
+#: The noise-shaped DAC output (:mod:`ccc_stage_driver.noise_shaping`); writable: a switch or a
+#: new notch restarts the shaper from zero error, a step of at most a few DAC codes.
+NOISE_SHAPING_TABLE: ParameterTable = (
+    ParameterSpec(
+        "dac_noise_shaping",
+        False,
+        "shape the DAC's rounding error out of the flexure resonance (error feedback, outputs on "
+        "the DAC's code grid: the sim model's, or 16 bit over the nidaqmx AO range)",
+    ),
+    ParameterSpec(
+        "noise_shaping_frequency",
+        400.0,
+        "notch of the noise transfer function: the flexure resonance (above the Nyquist "
+        "frequency its alias is notched)",
+        unit="Hz",
+        low=1.0,
+        high=1e6,
+    ),
+    ParameterSpec(
+        "noise_shaping_radius",
+        0.5,
+        "pole radius of the noise transfer function behind its zeros (0: FIR, wider notch "
+        "and more noise elsewhere as it falls)",
+        low=0.0,
+        high=0.95,
+    ),
+)
+NOISE_SHAPING_PARAMETERS = tuple(names(NOISE_SHAPING_TABLE))
+
 #: The nidaqmx backend's settings (``ccc_stage_driver.nidaqmx_backend`` owns names and defaults;
 #: that module imports nidaqmx only when the backend opens).
 NIDAQMX_TABLE: ParameterTable = tuple(
@@ -225,6 +254,7 @@ TABLE: ParameterTable = (
     ),
     *NIDAQMX_TABLE,
     *GUARD_TABLE,
+    *NOISE_SHAPING_TABLE,
 )
 
 

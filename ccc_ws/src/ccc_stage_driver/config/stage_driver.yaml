@@ -51,3 +51,7 @@ stage_driver:
     max_speed: 0.02             # m/s, a faster reading is a sensor glitch
     stuck_samples: 200          # unchanged readings while the output moves -> stuck sensor
     stuck_output_change: 0.5    # V the output must move for that
+    # noise-shaped DAC output (writable): the rounding error notched out of the flexure resonance
+    dac_noise_shaping: false    # true: error-feedback quantiser on the DAC's code grid
+    noise_shaping_frequency: 400.0  # Hz, the notch: the shipped stage's resonance
+    noise_shaping_radius: 0.5   # pole radius behind the notch's zeros, 0..0.95
