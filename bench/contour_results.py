@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ccc_bringup.demo import controller_file_values, run_all_composed, RunSettings
+from ccc_bringup.demo import controller_file_values, run_all_composed, RunSettings, shaping_values
 from ccc_common.config import config_file
 from ccc_tools.report import load_run
 
@@ -34,9 +34,11 @@ PATHS = (
 )
 
 
-def configurations(noise_shaping: bool, design_file: Path) -> dict[str, dict[str, Any]]:
+def configurations(
+    noise_shaping: bool, design_file: Path, frequency_hz: float | None
+) -> dict[str, dict[str, Any]]:
     designed = controller_file_values(design_file)
-    driver = {"dac_noise_shaping": True} if noise_shaping else {}
+    driver = shaping_values(noise_shaping, frequency_hz)
     return {
         "shipped gains": {"ccc_controller": {}},
         "designed": {"ccc_controller": designed, "stage_driver": driver},
@@ -60,13 +62,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stage-model", type=Path, help="the stage the driver runs")
     parser.add_argument("--noise-shaping", action="store_true", help="designed: shaped DAC output")
     parser.add_argument("--only", help="run only configurations whose name contains this")
+    parser.add_argument("--frequency", type=float, help="Hz the shaped DAC noise avoids")
     parser.add_argument(
         "--design", type=Path, default=Path(DESIGNED), help="the designed controller file"
     )
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for config, node_values in configurations(args.noise_shaping, args.design).items():
+    chosen = configurations(args.noise_shaping, args.design, args.frequency)
+    for config, node_values in chosen.items():
         if args.only and args.only not in config:
             continue
         for path_name, path_values, presets in PATHS:

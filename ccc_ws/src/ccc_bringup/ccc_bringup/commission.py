@@ -104,6 +104,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         identified = identified_dir / "identified_stage.yaml"
         for note in design_from(identified, controller_file, args.rate):
             print(f"   {note}")
+        from ccc_sim.model import StageParams
+
+        # the shaped DAC noise must avoid the identified resonance, not the shipped stage's
+        resonance_hz = StageParams.from_yaml(identified).resonance_hz
         if stage is None:
             print(f"run the suite with --params-file {controller_file}")
             return 0
@@ -115,7 +119,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print("   ... and designed from the identified model, DAC output noise-shaped", flush=True)
         code = code or demo.main(
             [*common, "--out", str(args.out / "designed"), "--controller-params",
-             str(controller_file), "--noise-shaping"]
+             str(controller_file), "--noise-shaping-frequency", str(resonance_hz)]
         )
     except RuntimeError as error:
         print(f"ccc_commission: {error}", file=sys.stderr)

@@ -38,6 +38,7 @@ from ccc_bringup.suite import SUITE
 from ccc_paths.presets import build_path, PATH_PRESETS, PresetParams, PRESETS
 from ccc_tools.offline_experiment import CONTROLLERS
 
+REALTIME_MARGIN_S = 3.0
 RUN_TIMEOUT_FACTOR = 20.0  # a lockstep run slower than 1/20 of real time is stuck, not slow
 
 
@@ -125,6 +126,8 @@ class RunSettings:
     #: parameters per node on top of its shipped file (a designed controller file's values, a
     #: circle's diameter): {"ccc_controller": {...}, "trajectory_publisher": {...}, ...}
     node_values: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    #: real time (the driver's clock paces the loop) instead of lockstep; composed runs only
+    realtime: bool = False
 
 
 def controller_file_values(path: Path) -> dict[str, Any]:
@@ -139,6 +142,16 @@ def controller_file_values(path: Path) -> dict[str, Any]:
         ) from None
 
 
+def shaping_values(noise_shaping: bool, frequency_hz: Optional[float]) -> dict[str, Any]:
+    """The stage driver's noise-shaping parameters (a frequency alone switches it on)."""
+    values: dict[str, Any] = {}
+    if noise_shaping or frequency_hz is not None:
+        values["dac_noise_shaping"] = True
+    if frequency_hz is not None:
+        values["noise_shaping_frequency"] = float(frequency_hz)
+    return values
+
+
 def run_overrides(
     path: PathChoice, controller: str, settings: RunSettings, duration: float, subscribers: int
 ) -> dict[str, dict[str, Any]]:
@@ -146,7 +159,8 @@ def run_overrides(
     driver: dict[str, Any] = {
         "control_rate": rate,
         "seed": settings.seed,
-        "duration": duration,
+        # real time: the path starts start_delay (1 s) after it is published; leave room
+        "duration": duration + (REALTIME_MARGIN_S if settings.realtime else 0.0),
         # everyone who must see sample 0 is matched first (controller, recorder, progress), and
         # the start delay lets the recorder match the controller's topics as well
         "wait_for_subscribers": subscribers,
@@ -241,7 +255,9 @@ def run_all_composed(
             bag = fresh_bag(out, name)
             started = time.monotonic()
             overrides = run_overrides(preset, controller, settings, duration, subscribers=2)
-            nodes, bus = compose(lockstep=True, overrides=overrides, record=str(bag))
+            nodes, bus = compose(
+                lockstep=not settings.realtime, overrides=overrides, record=str(bag)
+            )
             driver = nodes[-1]
             reported = [0]
             last_shown = [0.0]
@@ -386,6 +402,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         action="store_true",
         help="the stage driver's noise-shaped DAC output (dac_noise_shaping)",
     )
+    parser.add_argument(
+        "--noise-shaping-frequency",
+        type=float,
+        help="Hz: the resonance the shaped DAC noise avoids (default the driver's, 400 Hz)",
+    )
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="real time at --rate (composed) instead of lockstep: results depend on the load",
+    )
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
     parser.add_argument(
         "--processes",
@@ -398,7 +424,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     how = "one process per node" if args.processes else "composed in one process"
     print(
-        f"ccc experiment through the nodes (lockstep, {args.rate:g} Hz, {how}, "
+        f"ccc experiment through the nodes ({'real time' if args.realtime else 'lockstep'}, "
+        f"{args.rate:g} Hz, {how}, "
         f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']})"
     )
     presets = [*(args.preset or ()), *(args.path_file or ())] or list(PRESETS)
@@ -414,9 +441,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     if args.controller_params
                     else {}
                 ),
-                "stage_driver": {"dac_noise_shaping": True} if args.noise_shaping else {},
+                "stage_driver": shaping_values(args.noise_shaping, args.noise_shaping_frequency),
             },
+            realtime=args.realtime,
         )
+        if args.realtime and args.processes:
+            raise RuntimeError("--realtime runs composed: drop --processes")
         run = run_all if args.processes else run_all_composed
         bags = run(args.out, settings, presets, controllers, args.verbose)
     except RuntimeError as exc:
