@@ -51,14 +51,19 @@ def identify(output: Path, true_model: Optional[Path], timeout_s: float) -> None
         raise RuntimeError(f"identification failed (ccc_identify exit code {result.returncode})")
 
 
-def design_from(identified: Path, out: Path, rate: float) -> list[str]:
-    """Write the controller parameter file designed on ``identified``; return the design notes."""
+def design_from(identified: Path, out: Path, rate: float) -> tuple[list[str], float]:
+    """
+    Write the controller parameter file designed on ``identified``.
+
+    Returns the design notes and the identified resonance (Hz), which the shaped DAC noise avoids.
+    """
     from ccc_commission.design import design, write_params_yaml
     from ccc_sim.model import StageParams
 
-    result = design(StageParams.from_yaml(identified), rate)
+    stage = StageParams.from_yaml(identified)
+    result = design(stage, rate)
     write_params_yaml(result, out)
-    return list(result.notes)
+    return list(result.notes), stage.resonance_hz
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -101,13 +106,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             finally:
                 stop_all(processes)
         print(f"2. design -> {controller_file}", flush=True)
-        identified = identified_dir / "identified_stage.yaml"
-        for note in design_from(identified, controller_file, args.rate):
+        notes, resonance_hz = design_from(
+            identified_dir / "identified_stage.yaml", controller_file, args.rate
+        )
+        for note in notes:
             print(f"   {note}")
-        from ccc_sim.model import StageParams
-
-        # the shaped DAC noise must avoid the identified resonance, not the shipped stage's
-        resonance_hz = StageParams.from_yaml(identified).resonance_hz
         if stage is None:
             print(f"run the suite with --params-file {controller_file}")
             return 0
