@@ -21,9 +21,21 @@ $(STAMP): requirements.txt
 	$(VENV)/bin/pip install -r requirements.txt
 	touch $(STAMP)
 
-build: $(STAMP)
+# colcon (about 15 s) runs only when the workspace changed in a way --symlink-install does not
+# follow by itself: a file added, removed or renamed, or a manifest, setup file or data file edited.
+# Edits to existing Python modules are live without it.
+SOURCE_LIST := $(WS)/build/.source_files
+BUILT := $(WS)/install/.built
+$(shell mkdir -p $(WS)/build && find $(WS)/src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' \
+  | sort > $(SOURCE_LIST).new && (cmp -s $(SOURCE_LIST).new $(SOURCE_LIST) || mv $(SOURCE_LIST).new $(SOURCE_LIST)))
+BUILD_INPUTS := $(SOURCE_LIST) $(shell find $(WS)/src -type f \( -name setup.py -o -name setup.cfg \
+  -o -name package.xml -o -path '*/config/*' -o -path '*/launch/*' -o -path '*/resource/*' \) -not -path '*/__pycache__/*')
+
+build: $(BUILT)
+$(BUILT): $(STAMP) $(BUILD_INPUTS)
 	source $(VENV)/bin/activate && export AMENT_PREFIX_PATH=$$VIRTUAL_ENV && \
 	  cd $(WS) && colcon build --symlink-install --event-handlers console_direct- >/dev/null
+	touch $(BUILT)
 
 # The main job: the paper's experiment on the simulated stage, through the real nodes.
 demo: build

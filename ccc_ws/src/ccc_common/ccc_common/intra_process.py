@@ -23,6 +23,7 @@ their late-joiner semantics are DDS's.
 from __future__ import annotations
 
 from collections import defaultdict, deque
+import math
 import time
 from typing import Any, Callable, Optional
 
@@ -31,6 +32,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 
 from ccc_common.cdr import serialize
+
+#: How long a publisher's matched-subscription count is reused before rmw is asked again (s).
+SUBSCRIPTION_COUNT_PERIOD_S = 0.05
 
 #: Messages remembered per local DDS subscription to recognise their DDS copies: the depth of the
 #: stream QoS (1 s at 1 kHz), so a copy the subscription's history still holds is still known.
@@ -152,6 +156,37 @@ class IntraProcessBus:
         return count
 
 
+class CachedSubscriptionCount:
+    """
+    ``publisher.get_subscription_count()``, asked of rmw at most every ``period_s``.
+
+    The per-sample topics check for subscribers on every sample (no message is built for a topic
+    nobody reads); each ask is a call into rmw, about 2 us here, and a sample asks up to six
+    times. Matching takes DDS discovery's tens of milliseconds anyway, so a subscriber that joins
+    mid-run is seen at most ``period_s`` later; the first call always asks.
+    """
+
+    __slots__ = ("_ask", "_period_s", "_count", "_next_ask")
+
+    def __init__(self, ask: Callable[[], int], period_s: float = SUBSCRIPTION_COUNT_PERIOD_S):
+        self._ask = ask
+        self._period_s = period_s
+        self._count = 0
+        self._next_ask = -math.inf
+
+    def __call__(self) -> int:
+        now = time.monotonic()
+        if now >= self._next_ask:
+            self._count = self._ask()
+            self._next_ask = now + self._period_s
+        return self._count
+
+
+def subscription_count(publisher: Any) -> CachedSubscriptionCount:
+    """A :class:`CachedSubscriptionCount` of an rclpy or intra-process publisher."""
+    return CachedSubscriptionCount(publisher.get_subscription_count)
+
+
 class IntraProcessPublisher:
     """A publisher that delivers locally first and to DDS only when someone outside listens."""
 
@@ -160,6 +195,7 @@ class IntraProcessPublisher:
         self._dds = dds_publisher
         self.topic_name: str = dds_publisher.topic_name
         self._local = bus.local_subscribers(self.topic_name)  # the bus's list: sees later joins
+        self._remote = CachedSubscriptionCount(self.remote_subscription_count)
 
     def remote_subscription_count(self) -> int:
         """Matched DDS subscriptions not of this process's local subscribers."""
@@ -173,7 +209,7 @@ class IntraProcessPublisher:
         for subscriber in self._local:
             self._bus.enqueue(subscriber, msg)
         if self._local:
-            if self.remote_subscription_count():
+            if self._remote():
                 self._bus.remember_sent(self.topic_name, msg)
                 self._dds.publish(msg)
         else:

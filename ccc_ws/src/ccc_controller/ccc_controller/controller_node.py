@@ -18,6 +18,7 @@ so a run never depends on message timing; in real time the last command is held 
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from typing import Any, Mapping, Optional
@@ -33,7 +34,13 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ccc_common import qos, topics
-from ccc_common.intra_process import create_publisher, create_subscription, IntraProcessBus
+from ccc_common.intra_process import (
+    create_publisher,
+    create_subscription,
+    IntraProcessBus,
+    subscription_count,
+)
+from ccc_common.messages import point_stamped, vector3_stamped
 from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_controller.law import CrossCouplingController
@@ -57,16 +64,6 @@ def _plain(values: Mapping[str, Any]) -> dict[str, Any]:
         name: tuple(value) if not isinstance(value, (str, bool, int, float)) else value
         for name, value in values.items()
     }
-
-
-def vector_message(
-    stamp: Any, frame_id: str, x: float, y: float, z: float = 0.0
-) -> Vector3Stamped:
-    msg = Vector3Stamped()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
-    return msg
 
 
 class ControllerNode(Node):
@@ -148,6 +145,9 @@ class ControllerNode(Node):
             self, bus, Vector3Stamped, topics.CONTOUR_ERROR, qos.STREAM
         )
         self._setpoint_pub = create_publisher(self, bus, PointStamped, topics.SETPOINT, qos.STREAM)
+        self._tracking_wanted = subscription_count(self._tracking_pub)
+        self._contour_wanted = subscription_count(self._contour_pub)
+        self._setpoint_wanted = subscription_count(self._setpoint_pub)
         self._config_pub = self.create_publisher(String, topics.CONTROLLER_CONFIG, qos.LATCHED)
         self.create_subscription(
             MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference, qos.REFERENCE
@@ -296,13 +296,15 @@ class ControllerNode(Node):
             self.counts["held_no_reference"] += 1
             self._publish_command(msg, t_ns, self._hold_command)
             return
-        measured = np.array([msg.point.x, msg.point.y])
-        if np.all(np.isfinite(measured)) and np.all(np.abs(measured) <= self.position_limit):
+        point = msg.point
+        x, y = point.x, point.y
+        measured = np.array([x, y])
+        if math.isfinite(x) and math.isfinite(y):  # a NaN is the law's to refuse, by name
+            if abs(x) > self.position_limit or abs(y) > self.position_limit:
+                self._refuse_sample(msg, t_ns, f"{[x, y]} m is beyond +/-"
+                                    f"{self.position_limit} m (position_limit)")
+                return
             self._last_measured = measured
-        if np.all(np.isfinite(measured)) and np.any(np.abs(measured) > self.position_limit):
-            self._refuse_sample(msg, t_ns, f"{measured.tolist()} m is beyond +/-"
-                                f"{self.position_limit} m (position_limit)")
-            return
         try:
             out = self.law.step(
                 ref.position[0], ref.velocity[0], ref.tangent[0], ref.curvature[0], measured
@@ -311,26 +313,23 @@ class ControllerNode(Node):
             self._refuse_sample(msg, t_ns, str(exc))
             return
         self.counts["samples"] += 1
-        self._hold_command = np.asarray(out.command, dtype=float).reshape(2)
+        self._hold_command = out.command  # (2,) float64, read-only: the law never rewrites it
         if self._diverging(out):
             return  # no command: the driver's guard ramps to its safe value
         self._publish_command(msg, t_ns, self._hold_command)
         stamp = msg.header.stamp
-        if self._tracking_pub.get_subscription_count():
-            error = np.reshape(out.error, 2)
-            self._tracking_pub.publish(vector_message(stamp, self.frame_id, error[0], error[1]))
-        if self._contour_pub.get_subscription_count():
-            contour = np.reshape(out.contour.vector, 2)
-            signed = float(np.reshape(out.contour.signed, -1)[0])
+        if self._tracking_wanted():
+            error_x, error_y = out.error.tolist()
+            self._tracking_pub.publish(vector3_stamped(stamp, self.frame_id, error_x, error_y))
+        if self._contour_wanted():
+            contour_x, contour_y = out.contour.vector.tolist()
+            signed = float(out.contour.signed)
             self._contour_pub.publish(
-                vector_message(stamp, self.frame_id, contour[0], contour[1], signed)
+                vector3_stamped(stamp, self.frame_id, contour_x, contour_y, signed)
             )
-        if self._setpoint_pub.get_subscription_count():
-            setpoint = PointStamped()
-            setpoint.header.stamp = stamp
-            setpoint.header.frame_id = self.frame_id
-            setpoint.point.x, setpoint.point.y = map(float, ref.position[0])
-            self._setpoint_pub.publish(setpoint)
+        if self._setpoint_wanted():
+            setpoint_x, setpoint_y = ref.position[0].tolist()
+            self._setpoint_pub.publish(point_stamped(stamp, self.frame_id, setpoint_x, setpoint_y))
 
     def _diverging(self, out: Any) -> bool:
         """True while the watchdog's fault is latched (:mod:`ccc_controller.watchdog`)."""
@@ -398,7 +397,8 @@ class ControllerNode(Node):
         self._diagnostics_pub.publish(array)
 
     def _publish_command(self, msg: PointStamped, t_ns: int, command: np.ndarray) -> None:
-        answer = vector_message(msg.header.stamp, self.frame_id, command[0], command[1])
+        command_x, command_y = command.tolist()
+        answer = vector3_stamped(msg.header.stamp, self.frame_id, command_x, command_y)
         self._last_answer = (t_ns, answer)
         self._command_pub.publish(answer)
 

@@ -38,10 +38,11 @@ class DivergenceWatchdog:
 
         ``u_min``, ``u_max`` V: the amplifier range the command saturates at.
         """
-        command = np.reshape(out.command, 2)
-        if not bool(np.any(out.saturated)):
-            self.reset()
+        if not out.saturated.any():  # the common case, once per sample: no numpy dispatch
+            if self._run:
+                self.reset()
             return None
+        command = np.reshape(out.command, 2)
         error = max(float(np.max(np.abs(out.error))), float(np.max(np.abs(out.contour.vector))))
         self._run += 1
         self._run_max_error = max(self._run_max_error, error)
