@@ -15,8 +15,8 @@ passes Python floats, ints and a str, as the setters would require.
 
 from __future__ import annotations
 
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PointStamped, Vector3, Vector3Stamped
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Point, PointStamped, Quaternion, Vector3, Vector3Stamped
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header
 
@@ -33,6 +33,35 @@ def stamp(ns: int) -> Time:
     return msg
 
 
+def duration(ns: int) -> Duration:
+    """``builtin_interfaces/Duration`` of integer nanoseconds >= 0."""
+    msg = _new(Duration)
+    msg._check_fields = False
+    msg._sec, msg._nanosec = divmod(ns, NS_PER_S)
+    return msg
+
+
+def vector3(x: float, y: float, z: float = 0.0) -> Vector3:
+    msg = _new(Vector3)
+    msg._check_fields = False
+    msg._x, msg._y, msg._z = x, y, z
+    return msg
+
+
+def point(x: float, y: float, z: float = 0.0) -> Point:
+    msg = _new(Point)
+    msg._check_fields = False
+    msg._x, msg._y, msg._z = x, y, z
+    return msg
+
+
+def quaternion(x: float, y: float, z: float, w: float) -> Quaternion:
+    msg = _new(Quaternion)
+    msg._check_fields = False
+    msg._x, msg._y, msg._z, msg._w = x, y, z, w
+    return msg
+
+
 def header(stamp_msg: Time, frame_id: str) -> Header:
     msg = _new(Header)
     msg._check_fields = False
@@ -45,13 +74,10 @@ def point_stamped(
     stamp_msg: Time, frame_id: str, x: float, y: float, z: float = 0.0
 ) -> PointStamped:
     """``geometry_msgs/PointStamped`` (m)."""
-    point = _new(Point)
-    point._check_fields = False
-    point._x, point._y, point._z = x, y, z
     msg = _new(PointStamped)
     msg._check_fields = False
     msg._header = header(stamp_msg, frame_id)
-    msg._point = point
+    msg._point = point(x, y, z)
     return msg
 
 
@@ -59,13 +85,10 @@ def vector3_stamped(
     stamp_msg: Time, frame_id: str, x: float, y: float, z: float = 0.0
 ) -> Vector3Stamped:
     """``geometry_msgs/Vector3Stamped``."""
-    vector = _new(Vector3)
-    vector._check_fields = False
-    vector._x, vector._y, vector._z = x, y, z
     msg = _new(Vector3Stamped)
     msg._check_fields = False
     msg._header = header(stamp_msg, frame_id)
-    msg._vector = vector
+    msg._vector = vector3(x, y, z)
     return msg
 
 

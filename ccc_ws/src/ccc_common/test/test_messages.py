@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The slot-built sample messages equal rosidl's constructed ones, also once serialized."""
+"""
+The slot-built sample messages equal rosidl's constructed ones, also through CDR.
+
+Not compared as bytes: rmw leaves the CDR alignment padding uninitialised.
+"""
 
 import math
 import random
@@ -42,7 +46,6 @@ def test_point_and_vector_messages_equal_the_constructed_ones_and_serialize_alik
             built = build(messages.stamp(ns), frame, x, y, z)
             expected = _constructed(cls, ns, frame, x, y, z)
             assert built == expected
-            assert serialize_message(built) == serialize_message(expected)
             assert deserialize_message(serialize_message(built), cls) == expected
 
 

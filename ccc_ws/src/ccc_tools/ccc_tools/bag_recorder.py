@@ -265,9 +265,13 @@ class BagRecorder(Node):
             log_time_ns = self.get_clock().now().nanoseconds
             try:
                 bag.write(topic, log_time_ns, data)
+                if composed:
+                    return
                 # Take what else is queued on this topic here: a round trip through the executor
                 # per message costs several times the write, and a recorder that falls behind by
-                # more than a publisher's history depth loses messages.
+                # more than a publisher's history depth loses messages. Not when composed: the
+                # samples come over the intra-process bus, and a DDS message taken here would
+                # skip the bus's check for this process's own copies.
                 subscription = self._recorded[topic]
                 for _ in range(SUBSCRIPTION_DEPTH):
                     with subscription.handle:
@@ -278,6 +282,7 @@ class BagRecorder(Node):
             except BagWriteError as error:
                 self._write_failed(error)
 
+        composed = self._bus is not None
         return receive
 
     def _flush_if_due(self) -> None:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import errno
 from io import BytesIO
 from pathlib import Path
+import struct
 import sys
 import time
 from typing import Any, Optional, Union
@@ -513,6 +514,14 @@ def open_bag(path: Union[str, Path]) -> BagReader:
     return BagReader(path)
 
 
+#: MCAP Message record: opcode, record length, then channel id, sequence, log and publish time.
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIELDS_SIZE = 2 + 4 + 8 + 8
+#: rosbags' McapWriter closes a chunk past this many bytes.
+ROSBAGS_CHUNK_LIMIT = 2**20
+
+
 class _FlushingMcapWriter(McapWriter):
     """
     rosbags' MCAP storage writer plus what Jazzy's MCAP plugin writes and a crash-safe file.
@@ -551,8 +560,35 @@ class _FlushingMcapWriter(McapWriter):
     def write(
         self, connection: Connection, timestamp: int, data: Union[bytes, memoryview]
     ) -> None:
+        """
+        Write one message: rosbags' ``McapWriter.write``, its record packed in one call.
+
+        The same bytes (``test_bagio`` compares the files): opcode 0x05, record length, channel
+        id, sequence 0, log and publish time, then the data. rosbags builds them in a BytesIO
+        with five writes, about 4x the time, and a recorder writes six messages per sample.
+        """
         self.messages_pending += 1
-        super().write(connection, timestamp, data)
+        channel = connection.id
+        if timestamp < self.message_start_time:
+            self.message_start_time = timestamp
+        if timestamp > self.message_end_time:
+            self.message_end_time = timestamp
+        self.channel_stats[channel] += 1
+        chunk = self.chunk
+        if timestamp < chunk.message_start_time:
+            chunk.message_start_time = timestamp
+        if timestamp > chunk.message_end_time:
+            chunk.message_end_time = timestamp
+        bio = chunk.bio
+        chunk.msgs[channel].append((timestamp, bio.tell()))
+        bio.write(
+            _MESSAGE_RECORD.pack(
+                _MESSAGE_OPCODE, _MESSAGE_FIELDS_SIZE + len(data), channel, 0, timestamp, timestamp
+            )
+        )
+        bio.write(data)
+        if bio.tell() > ROSBAGS_CHUNK_LIMIT:
+            self.close_chunk()
 
     def close_chunk(self) -> None:
         if not self.chunk.msgs:
@@ -743,7 +779,16 @@ class BagWriter:
         if storage.messages_pending == 0:
             self._pending_since = self._clock()
         try:
-            self._writer.write(connection, int(log_time_ns), data)
+            # rosbags' Writer.write, less its search of the connection list (compared field by
+            # field) and its per-message compression, which this writer never sets
+            log_time_ns = int(log_time_ns)
+            storage.write(connection, log_time_ns, data)
+            writer = self._writer
+            writer.counts[connection.id] += 1
+            if log_time_ns < writer.min_timestamp:
+                writer.min_timestamp = log_time_ns
+            if log_time_ns > writer.max_timestamp:
+                writer.max_timestamp = log_time_ns
             self.counts[topic] += 1
             if storage.messages_pending == 0:
                 return  # rosbags closed the chunk itself at its 1 MiB limit

@@ -17,9 +17,10 @@ import pytest
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.rosbag2 import Writer as RosbagsWriter
+from rosbags.rosbag2.storage_mcap import McapWriter
 import yaml
 
-from ccc_tools.bagio import BagReader, BagReadError, BagWriter, TYPESTORE
+from ccc_tools.bagio import _FlushingMcapWriter, BagReader, BagReadError, BagWriter, TYPESTORE
 
 # shared/ lies beside the checkout (here and in CI); CCC_ROSBAG2_FIXTURES overrides it
 FIXTURES = Path(
@@ -129,6 +130,42 @@ def test_written_bag_is_version_9_mcap_with_type_hashes_and_reads_back(tmp_path:
     # An independent reader (rosbags' own folder reader) agrees.
     with RosbagsReader(folder) as independent:
         assert sum(1 for _ in independent.messages()) == 301
+
+
+def test_fast_record_writes_the_bytes_rosbags_writes(tmp_path: Path, monkeypatch) -> None:
+    """The MCAP Message records BagWriter packs itself equal rosbags' own, byte for byte."""
+    fast = tmp_path / "fast" / "run"
+    # 40,000 messages: several chunks closed at rosbags' 1 MiB limit, out-of-order log times too
+    fast.parent.mkdir()
+    writer = write_bag(fast, 40_000)
+    writer.write("/stage/position", 5, point_message(7))
+    writer.close()
+
+    def rosbags_write(self, connection, timestamp, data):  # the pre-optimisation path
+        self.messages_pending += 1
+        McapWriter.write(self, connection, timestamp, data)
+
+    monkeypatch.setattr(_FlushingMcapWriter, "write", rosbags_write)
+    monkeypatch.setattr(BagWriter, "write", _rosbags_bag_write)
+    reference = tmp_path / "rosbags" / "run"
+    reference.parent.mkdir()
+    writer = write_bag(reference, 40_000)
+    writer.write("/stage/position", 5, point_message(7))
+    writer.close()
+    assert (fast / "run.mcap").stat().st_size > 3 * 2**20
+    assert (fast / "run.mcap").read_bytes() == (reference / "run.mcap").read_bytes()
+    assert (fast / "metadata.yaml").read_text() == (reference / "metadata.yaml").read_text()
+
+
+def _rosbags_bag_write(self: BagWriter, topic: str, log_time_ns: int, data: bytes) -> None:
+    connection = self._connections[topic]
+    storage = self._storage
+    if storage.messages_pending == 0:
+        self._pending_since = self._clock()
+    self._writer.write(connection, int(log_time_ns), data)  # rosbags' Writer.write
+    self.counts[topic] += 1
+    if storage.messages_pending and storage.chunk.bio.tell() >= self.chunk_size:
+        storage.close_chunk()
 
 
 def test_chunks_are_flushed_at_the_size_limit(tmp_path: Path) -> None:

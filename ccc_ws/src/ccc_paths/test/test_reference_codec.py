@@ -1,0 +1,91 @@
+# SPDX-License-Identifier: Apache-2.0
+"""The /ccc/reference and /ccc/path encoders: equal to rosidl-constructed messages, decodable."""
+
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PoseStamped, Transform, Twist
+from nav_msgs.msg import Path as PathMsg
+import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from ccc_paths.presets import build_preset, PresetParams
+from ccc_paths.reference import (
+    encode_heading,
+    encode_heading_rate,
+    NS_PER_S,
+    reference_from_path,
+    sample_times_ns,
+)
+from ccc_paths.reference_codec import path_message, reference_chunk_message, reference_from_message
+
+T0_NS = 1_700_000_000_123_456_789
+
+
+def _reference():
+    path = build_preset("tangent_circle", PresetParams())
+    return reference_from_path(path, sample_times_ns(T0_NS, 1000.0, 1500))
+
+
+def _constructed_chunk(t0_ns, ref, frame_id):
+    """The encoder as it was written with rosidl's constructors (the specification)."""
+    msg = MultiDOFJointTrajectory()
+    msg.header.stamp = Time(sec=t0_ns // NS_PER_S, nanosec=t0_ns % NS_PER_S)
+    msg.header.frame_id = frame_id
+    msg.joint_names = ["stage_xy"]
+    heading = encode_heading(ref.tangent)
+    rate = encode_heading_rate(ref.curvature, ref.velocity)
+    for i in range(len(ref)):
+        transform = Transform()
+        transform.translation.x, transform.translation.y = map(float, ref.position[i])
+        transform.rotation.z, transform.rotation.w = map(float, heading[i])
+        velocity = Twist()
+        velocity.linear.x, velocity.linear.y = map(float, ref.velocity[i])
+        velocity.angular.z = float(rate[i])
+        acceleration = Twist()
+        acceleration.linear.x, acceleration.linear.y = map(float, ref.acceleration[i])
+        offset = int(ref.t_ns[i]) - t0_ns
+        msg.points.append(
+            MultiDOFJointTrajectoryPoint(
+                transforms=[transform],
+                velocities=[velocity],
+                accelerations=[acceleration],
+                time_from_start=Duration(sec=offset // NS_PER_S, nanosec=offset % NS_PER_S),
+            )
+        )
+    return msg
+
+
+def test_chunk_equals_the_constructed_message_also_through_cdr():
+    ref = _reference()
+    built = reference_chunk_message(T0_NS, ref, "stage")
+    expected = _constructed_chunk(T0_NS, ref, "stage")
+    assert len(built.points) == 1500
+    assert built == expected
+    assert deserialize_message(serialize_message(built), type(expected)) == expected
+
+
+def test_chunk_decodes_to_the_reference_it_encodes():
+    ref = _reference()
+    decoded = reference_from_message(reference_chunk_message(T0_NS, ref, "stage"))
+    assert decoded.t_ns.tolist() == ref.t_ns.tolist()
+    np.testing.assert_array_equal(decoded.position, ref.position)
+    np.testing.assert_array_equal(decoded.velocity, ref.velocity)
+    np.testing.assert_allclose(decoded.tangent, ref.tangent, atol=1e-15)
+
+
+def test_path_equals_the_constructed_message():
+    ref = _reference()
+    built = path_message(ref, "stage")
+    expected = PathMsg()
+    expected.header.frame_id = "stage"
+    expected.header.stamp = Time(sec=T0_NS // NS_PER_S, nanosec=T0_NS % NS_PER_S)
+    for i, (z, w) in enumerate(encode_heading(ref.tangent)):
+        pose = PoseStamped()
+        pose.header.frame_id = "stage"
+        t_ns = int(ref.t_ns[i])
+        pose.header.stamp = Time(sec=t_ns // NS_PER_S, nanosec=t_ns % NS_PER_S)
+        pose.pose.position.x, pose.pose.position.y = map(float, ref.position[i])
+        pose.pose.orientation.z, pose.pose.orientation.w = float(z), float(w)
+        expected.poses.append(pose)
+    assert built == expected
+    assert deserialize_message(serialize_message(built), type(expected)) == expected
