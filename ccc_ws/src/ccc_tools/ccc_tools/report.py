@@ -42,6 +42,7 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from ccc_common import topics as ccc_topics
+from ccc_common.cdr import stamped_xyz, STAMPED_XYZ_TYPES
 from ccc_paths.path import ContourPath, DwellSegment, SCORED_LABELS
 from ccc_tools.analysis import (
     align_run,
@@ -218,25 +219,48 @@ def load_run(bag: Union[str, Path], namespace: Optional[str] = None) -> Run:
 
 
 def _collect(reader: BagReader, bag: Path, names: dict[str, str]) -> dict[str, list[Any]]:
+    """
+    The ccc topics' contents, by kind.
+
+    The sample streams (position, command, contour error) are hundreds of thousands of
+    PointStamped / Vector3Stamped: read from their bytes (:func:`ccc_common.cdr.stamped_xyz`), not
+    decoded into objects, which took most of a report's time.
+    """
     data: dict[str, list[Any]] = {
         key: []
         for key in ("descriptions", "paths", "positions", "commands", "contours", "configs")
     }
     role = {topic: key for key, topic in names.items()}
+    streams = {"position": data["positions"], "command": data["commands"]}
+    contours = data["contours"]
+    others = []
+    for raw in reader.raw_messages(tuple(names.values())):
+        kind = role[raw.topic]
+        if kind not in ("position", "command", "contour"):
+            others.append(raw.topic)
+            continue
+        if raw.msgtype not in STAMPED_XYZ_TYPES:
+            raise BagReadError(
+                f"{bag}: {raw.topic} has type {raw.msgtype}, not PointStamped or "
+                "Vector3Stamped; record the types of docs/interfaces.md"
+            )
+        try:
+            stamp_ns, x, y, z = stamped_xyz(raw.data)
+        except ValueError as error:
+            raise BagReadError(
+                f"{bag}: a {raw.msgtype} message on {raw.topic} does not decode ({error}); the "
+                "bag is corrupt, record it again"
+            ) from None
+        if kind == "contour":
+            contours.append((stamp_ns, z))
+        else:
+            streams[kind].append((stamp_ns, (x, y)))
+    if not others:
+        return data
     try:
-        for raw, message in reader.messages(tuple(names.values())):
+        for raw, message in reader.messages(tuple(set(others))):
             kind = role[raw.topic]
-            if kind == "position":
-                data["positions"].append(
-                    (_stamp_ns(message.header.stamp), (message.point.x, message.point.y))
-                )
-            elif kind == "command":
-                data["commands"].append(
-                    (_stamp_ns(message.header.stamp), (message.vector.x, message.vector.y))
-                )
-            elif kind == "contour":
-                data["contours"].append((_stamp_ns(message.header.stamp), message.vector.z))
-            elif kind == "description":
+            if kind == "description":
                 data["descriptions"].append(message.data)
             elif kind == "config":
                 data["configs"].append(message.data)
