@@ -9,9 +9,11 @@ alone in real time as its own process; this process answers its samples (a stand
 
 from __future__ import annotations
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticStatus
 from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState, GetState
+from lifecycle_msgs.srv import ChangeState, GetAvailableStates, GetAvailableTransitions, GetState
 import numpy as np
 import pytest
 from std_srvs.srv import Trigger
@@ -60,6 +62,51 @@ def trigger(client: GraphClient, name: str) -> Trigger.Response:
     return client.call(Trigger, f"/stage_driver/{name}", Trigger.Request())
 
 
+def available_transitions(client: GraphClient) -> set[str]:
+    response = client.call(
+        GetAvailableTransitions,
+        "/stage_driver/get_available_transitions",
+        GetAvailableTransitions.Request(),
+    )
+    return {t.transition.label for t in response.available_transitions}
+
+
+def test_the_lifecycle_services_ros2_lifecycle_calls(inactive_driver):
+    """``ros2 lifecycle nodes/get/list/set`` find and call these four services of the node."""
+    client, responder = inactive_driver
+    wait_until(
+        lambda: "/stage_driver/get_state"
+        in {name for name, _ in client.node.get_service_names_and_types()},
+        15.0,
+        "the driver's lifecycle services",
+    )
+    services = dict(client.node.get_service_names_and_types())
+    assert services["/stage_driver/get_state"] == ["lifecycle_msgs/srv/GetState"]
+    assert services["/stage_driver/change_state"] == ["lifecycle_msgs/srv/ChangeState"]
+    assert services["/stage_driver/get_available_states"] == [
+        "lifecycle_msgs/srv/GetAvailableStates"
+    ]
+    assert services["/stage_driver/get_available_transitions"] == [
+        "lifecycle_msgs/srv/GetAvailableTransitions"
+    ]
+    states = client.call(
+        GetAvailableStates, "/stage_driver/get_available_states", GetAvailableStates.Request()
+    )
+    labels = {state.label for state in states.available_states}
+    assert {"unconfigured", "inactive", "active", "finalized"} <= labels
+    assert {"configuring", "activating", "deactivating", "cleaningup", "errorprocessing"} <= labels
+    assert lifecycle_state(client) == "inactive"
+    assert available_transitions(client) == {"activate", "cleanup", "shutdown"}
+    assert change_state(client, Transition.TRANSITION_ACTIVATE)
+    assert available_transitions(client) == {"deactivate", "shutdown"}
+    # not from active: refused (rclpy alone raises out of the executor and the driver dies)
+    assert not change_state(client, Transition.TRANSITION_CLEANUP)
+    request = ChangeState.Request(transition=Transition(label="configure"))
+    assert not client.call(ChangeState, "/stage_driver/change_state", request).success
+    assert lifecycle_state(client) == "active"
+    responder.wait_for(lambda d: int(d["samples"]) > 0, 5.0, "the driver still sampling")
+
+
 def test_lifecycle_transitions_start_and_stop_sampling_and_ramp_to_safe(inactive_driver):
     client, responder = inactive_driver
     wait_until(lambda: responder.latest(), 15.0, "the driver's /diagnostics")
@@ -95,9 +142,16 @@ def test_faults_latch_safe_output_and_reset_resumes(inactive_driver):
     assert change_state(client, Transition.TRANSITION_ACTIVATE)
     responder.wait_for(lambda d: out(d) == (3.0, 2.0), 10.0, "commands applied")
 
-    # emergency stop: ERROR at once, ramp to safe, latched until ~/reset
+    # emergency stop: ERROR at once (not at the next 1 Hz report), ramp to safe, latched
+    before, stopped = len(responder.diagnostics), time.monotonic()
     assert trigger(client, "stop").success
-    d = responder.wait_for(lambda d: d["level"] == DiagnosticStatus.ERROR, 2.0, "ERROR on ~/stop")
+    wait_until(
+        lambda: any(d["level"] == DiagnosticStatus.ERROR for d in responder.diagnostics[before:]),
+        2.0,
+        "ERROR on ~/stop",
+    )
+    assert time.monotonic() - stopped < 0.3, "the fault waited for the periodic report"
+    d = next(d for d in responder.diagnostics[before:] if d["level"] == DiagnosticStatus.ERROR)
     assert d["state"] == "fault" and "emergency stop" in d["fault"]
     responder.wait_for(lambda d: out(d) == (0.0, 0.0), 5.0, "the safe value")
     refused = int(responder.latest()["refused_commands"])
@@ -138,7 +192,7 @@ def test_commands_for_another_frame_are_refused_and_a_second_commander_is_a_faul
         lambda d: int(d["foreign_frame_commands"]) > 100, 5.0, "foreign frames counted"
     )
     assert out(d) == (2.0, 2.0)
-    responder.frame_id = None
+    responder.frame_id, responder.command = None, (2.0, 2.0)
 
     from geometry_msgs.msg import Vector3Stamped
 
@@ -148,7 +202,27 @@ def test_commands_for_another_frame_are_refused_and_a_second_commander_is_a_faul
     d = responder.wait_for(lambda d: d["state"] == "fault", 5.0, "the second commander")
     assert "2 publishers on /stage/command" in d["fault"]
     assert d["level"] == DiagnosticStatus.ERROR
+    refused = int(d["refused_commands"])
+    later = responder.wait_for(
+        lambda d: int(d["refused_commands"]) > refused + 100, 5.0, "commands refused"
+    )
+    assert out(later) == (0.0, 0.0)  # ramped to the safe value, the controller's refused
     client.node.destroy_publisher(second)
+
+    # a second driver on the position topic (here: this test publishing positions)
+    wait_until(lambda: client.node.count_publishers("/stage/command") == 1, 5.0, "one commander")
+    time.sleep(1.0)  # the driver's view of the graph, checked every 0.2 s, catches up
+    assert trigger(client, "reset").success
+    responder.wait_for(
+        lambda d: d["state"] == "ok" and out(d) == (2.0, 2.0), 10.0, "commands followed again"
+    )
+    from geometry_msgs.msg import PointStamped
+
+    impostor = client.node.create_publisher(PointStamped, "/stage/position", STREAM)
+    d = responder.wait_for(lambda d: d["state"] == "fault", 5.0, "the second driver")
+    assert "a second stage driver publishes /stage/position" in d["fault"]
+    assert "ccc_test_client" in d["fault"] and d["level"] == DiagnosticStatus.ERROR
+    client.node.destroy_publisher(impostor)
 
 
 def test_shutdown_ramps_to_and_writes_the_safe_value_last():

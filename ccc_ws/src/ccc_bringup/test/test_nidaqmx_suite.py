@@ -9,9 +9,11 @@ lifecycle, HWTSP timing, volts <-> metres scaling, safe shutdown) runs without N
 
 from __future__ import annotations
 
+import ctypes.util
 import dataclasses
 import json
 from pathlib import Path
+import signal
 import subprocess
 import sys
 
@@ -71,6 +73,7 @@ def last_write(writes: Path) -> list[float]:
     [
         (("--fail-after", "300", "--error", "-200088"), "-200088"),  # a DAQmx error mid-run
         (("--fail-after", "300", "--error", "-200088", "--fail-call", "ReadAnalogF64"), "-200088"),
+        (("--late-after", "300"), "missed sample clock"),  # -209802: the loop missed an edge
     ],
 )
 def test_a_daqmx_error_mid_run_is_a_latched_fault_with_safe_outputs(tmp_path, options, fragment):
@@ -155,6 +158,63 @@ def test_the_papers_experiment_through_the_nodes_on_the_nidaqmx_backend(fake_daq
     assert abs(nodes["rms_contour_error_nm"] - sim["rms_contour_error_nm"]) < 0.5
     # stopping the driver wrote the safe value last
     assert np.allclose(last_write(writes), [0.0, 0.0]), last_write(writes)
+
+
+@pytest.mark.parametrize(
+    "address, words",
+    [
+        ("", ("NI-DAQmx driver not found", "install NI-DAQmx for Linux", "daq_grpc_address")),
+        ("127.0.0.1:1", ("127.0.0.1:1 is unreachable", "fix daq_grpc_address")),
+    ],
+    ids=["no NI driver", "no device server"],
+)
+def test_the_driver_says_what_is_missing_in_one_line_without_a_traceback(address, words):
+    if not address and ctypes.util.find_library("nidaqmx"):
+        pytest.skip("this machine has the NI-DAQmx driver")
+    env = private_ros_env()
+    argv = [sys.executable, "-m", "ccc_stage_driver.driver_node", "--ros-args",
+            "-p", "backend:=nidaqmx"] + (["-p", f"daq_grpc_address:={address}"] if address else [])
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=60)
+    text = done.stdout + done.stderr
+    assert done.returncode == 1 and "Traceback" not in text, text
+    lines = [line for line in text.splitlines() if words[0] in line]
+    assert lines and all(word in lines[0] for word in words), text
+    # the log line and the exit message: the same one line, and nothing else
+    assert all(words[0] in line for line in text.splitlines() if line.strip()), text
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_ramps_the_card_to_the_safe_value_and_writes_it_last(fake_daq, sig):
+    from ccc_bringup.testing import driver_output, DriverResponder
+
+    address, writes = fake_daq
+    env = private_ros_env()
+    client = GraphClient(env)
+    responder = DriverResponder(client)
+    responder.command = (3.0, 2.0)
+    processes = start_suite(
+        env=env,
+        echo=False,
+        specs=[spec for spec in SUITE if spec.executable == "stage_driver"],
+        overrides={"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address,
+                                    "command_timeout": 1.0}},
+    )
+    try:
+        responder.wait_for(lambda d: driver_output(d) == (3.0, 2.0), 30.0, "3 V / 2 V applied")
+        driver = processes[0].popen
+        driver.send_signal(sig)
+        assert driver.wait(20) == 0
+    finally:
+        stop_all(processes)
+        client.close()
+    values = [json.loads(line) for line in writes.read_text().splitlines()]
+    timed = np.array([w["values"] for w in values if w["timed"]])
+    last_command = max(i for i, v in enumerate(timed) if v.tolist() == [3.0, 2.0])
+    ramp = timed[last_command:]
+    assert len(ramp) >= 150  # 3 V at 20 V/s and 1 kHz
+    assert np.abs(np.diff(ramp, axis=0)).max() <= 20.0 * 1e-3 + 1e-12
+    assert ramp[-1].tolist() == [0.0, 0.0]
+    assert values[-1]["timed"] is False and values[-1]["values"] == [0.0, 0.0]
 
 
 def test_a_killed_device_server_is_a_latched_fault_said_in_one_line(tmp_path):

@@ -43,6 +43,10 @@ class StageBackend(Protocol):
         """Block until the next sample clock (hardware-timed backends); True if it was late."""
         ...
 
+    def arm_missed_clock_fault(self, armed: bool) -> None:
+        """Armed: a missed sample clock (after the first wait) raises BackendFault once."""
+        ...
+
     def sample(self) -> NDArray[np.float64]:
         """Measured (x, y) position in m at this sampling instant."""
         ...

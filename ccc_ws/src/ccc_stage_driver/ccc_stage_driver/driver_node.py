@@ -13,9 +13,11 @@ at start-up, ``active`` by default):
 - deactivate: ramp to the safe value at ``ramp_rate`` and stop sampling;
 - cleanup: release the device; shutdown, SIGINT, SIGTERM: ramp to and write the safe value, then
   release; an error: the safe value, the device released.
-Faults (soft position limits, an implausible sensor, a backend error, ``~/stop``, a second
-commander or a second driver) latch: safe output, every command refused, ERROR on /diagnostics at
-once; ``~/reset`` clears them once the cause is gone.
+Faults (soft position limits, an implausible sensor, a backend error, a missed sample clock of a
+hardware-timed backend while active, ``~/stop``, a second commander or a second driver, a
+transition that raised) latch: safe output, every command refused, ERROR on /diagnostics at once;
+``~/reset`` clears them once the cause is gone. A transition not available from the present state
+is refused (``success: false``), not raised out of the executor.
 
 Modes (``mode``, read-only):
 - ``realtime``: the driver samples on absolute deadlines ``t_0 + k / control_rate`` of the
@@ -37,21 +39,26 @@ Modes (``mode``, read-only):
 from __future__ import annotations
 
 from collections import deque
+import functools
 import sys
 import time
-from typing import Any, Mapping, Optional
+from typing import Any, Callable, Mapping, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from ccc_common import qos, topics
-from ccc_common.intra_process import create_publisher, create_subscription, IntraProcessBus
+from ccc_common import messages, qos, topics
+from ccc_common.intra_process import (
+    create_publisher,
+    create_subscription,
+    IntraProcessBus,
+    subscription_count,
+)
 from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_common.stamps import NS_PER_S
@@ -79,12 +86,38 @@ HARDWARE_WAKE_EARLY_NS = 300_000
 MAX_RAMP_SAMPLES = 20000
 
 
+def _one_line(exc: BaseException) -> str:
+    text = next((line.strip() for line in str(exc).splitlines() if line.strip()), "")
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _reported(transition: Callable[..., TransitionCallbackReturn]) -> Callable[..., Any]:
+    """
+    A transition callback whose exception is said in one line and ends in ERROR (on_error).
+
+    rclpy turns an exception of a transition callback into ERROR without a word.
+    """
+
+    @functools.wraps(transition)
+    def callback(self: "StageDriver", state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            return transition(self, state)
+        except Exception as exc:
+            name = transition.__name__.removeprefix("on_")
+            self._transition_problem = (
+                f"{name} failed ({self.backend_name} backend): {_one_line(exc)}"
+            )
+            if name == "configure":
+                self._configure_problem = self._transition_problem
+            self.get_logger().error(self._transition_problem)
+            return TransitionCallbackReturn.ERROR
+
+    return callback
+
+
 def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
-    msg = PointStamped()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
-    return msg
+    x, y = np.reshape(xy, 2).tolist()
+    return messages.point_stamped(stamp, frame_id, x, y)
 
 
 class StageDriver(LifecycleNode):
@@ -95,6 +128,11 @@ class StageDriver(LifecycleNode):
     ) -> None:
         """``intra_process``: the container's bus when composed; ``node_options`` go to Node."""
         super().__init__(NODE_NAME, **node_options)
+        # rclpy raises out of the executor (the process dies, traceback) on a transition that is
+        # not available from the present state; answer success=false instead, as rclcpp does
+        self._service_change_state.callback = self._refuse_unavailable(
+            self._service_change_state.callback
+        )
         declared = declare_table(self, TABLE)
         self.backend_name = declared["backend"]
         self.mode = declared["mode"]
@@ -131,6 +169,8 @@ class StageDriver(LifecycleNode):
         self._last_refusal_log = 0.0
         self._last_clock_ns = 0
         self._configure_reading: Optional[np.ndarray] = None
+        self._opening: Optional[StageBackend] = None  # connected by configure, not yet ours
+        self._transition_problem: Optional[str] = None
 
         self.period_ns = NS_PER_S / self.control_rate
         self.k = 0
@@ -161,6 +201,7 @@ class StageDriver(LifecycleNode):
         self._true_pub = create_publisher(
             self, bus, PointStamped, topics.TRUE_POSITION, qos.STREAM
         )
+        self._true_wanted = subscription_count(self._true_pub)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         create_subscription(
             self, bus, Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM
@@ -183,6 +224,28 @@ class StageDriver(LifecycleNode):
         self._go_to_initial_state(declared["initial_state"])
 
     # lifecycle ----------------------------------------------------------------------------------
+    def _refuse_unavailable(self, change_state: Callable[..., Any]) -> Callable[..., Any]:
+        """``~/change_state`` that refuses, in one line, a transition not available now."""
+
+        def callback(request: Any, response: Any) -> Any:
+            transition = request.transition
+            available = {t[1]: t[0] for t in self._state_machine.available_transitions}
+            if (
+                transition.label not in available
+                if transition.label
+                else transition.id not in available.values()
+            ):
+                self.get_logger().error(
+                    f"transition {transition.label or transition.id} is not available from "
+                    f"{self._state_machine.current_state[1]} (available: "
+                    f"{', '.join(sorted(available))}); nothing changed"
+                )
+                response.success = False
+                return response
+            return change_state(request, response)
+
+        return callback
+
     def _go_to_initial_state(self, initial_state: str) -> None:
         """Configure (and activate) at start-up; a backend that cannot open ends the process."""
         if initial_state == "unconfigured":
@@ -192,6 +255,7 @@ class StageDriver(LifecycleNode):
         if initial_state == "active":
             self.trigger_activate()
 
+    @_reported
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._configure_problem = None
         try:
@@ -199,21 +263,26 @@ class StageDriver(LifecycleNode):
                 self.backend_name, self.control_rate, self._declared, self.guard.output
             )
             self._dac_grid = dac_grid(self.backend_name, self._declared)
+            self._opening = backend
             backend.connect()
             backend.write(self.guard.output)
             first = backend.sample()
         except (BackendUnavailable, BackendFault, ValueError) as exc:
+            opening, self._opening = self._opening, None
+            if opening is not None:  # opened, then failed: leave it safe and released
+                opening.close(np.asarray(self.guard.config.safe_value, float))
             self._configure_problem = f"cannot configure the {self.backend_name} backend: {exc}"
             self.get_logger().error(self._configure_problem)
             return TransitionCallbackReturn.FAILURE
         problem = self.monitor.check(first, self.guard.output, self.period_ns / NS_PER_S)
         if problem:
+            self._opening = None
             backend.close(np.asarray(self.guard.config.safe_value, float))
             self._configure_problem = f"the sensors do not read plausibly: {problem}"
             self.get_logger().error(self._configure_problem)
             return TransitionCallbackReturn.FAILURE
         self.monitor.reset()
-        self.backend = backend
+        self.backend, self._opening = backend, None
         self._build_shaper()
         # the simulated stage does not move between samples: this reading is its sample 0 (a
         # second read would advance it a period); a hardware-timed one waits for its clock
@@ -226,6 +295,7 @@ class StageDriver(LifecycleNode):
         )
         return TransitionCallbackReturn.SUCCESS
 
+    @_reported
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         # the realtime schedule and the stamps start now
         self._anchor_k = self._next_k
@@ -234,35 +304,57 @@ class StageDriver(LifecycleNode):
             self.get_clock().now().nanoseconds + round(self.period_ns)
             - self._stage_time_ns(self._next_k)
         )
+        if self.backend is not None:
+            # a missed sample clock is a fault from the second wait on (the first may find the
+            # clock ran on while the driver was inactive)
+            self.backend.arm_missed_clock_fault(True)
         self.active = True
         self._publish_diagnostics()
         return super().on_activate(state)
 
+    @_reported
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = False
+        if self.backend is not None:
+            self.backend.arm_missed_clock_fault(False)
         self._ramp_to_safe()
         self._publish_diagnostics()
         return super().on_deactivate(state)
 
+    @_reported
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
+    @_reported
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = False
+        if self.backend is not None:
+            self.backend.arm_missed_clock_fault(False)
         self._ramp_to_safe()
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition failed with an error: safe value where reachable, device released."""
         self.active = False
-        self.guard.trip("lifecycle error")
+        if self.backend is None:  # a configure that failed half-way: its device is ours
+            self.backend, self._opening = self._opening, None
+        if self.backend is not None:
+            self.backend.arm_missed_clock_fault(False)
+        self._fault(f"lifecycle error: {self._transition_problem or 'a transition failed'}")
+        try:
+            self._ramp_to_safe()
+        except Exception as exc:  # a broken backend must not keep the device from release
+            self.get_logger().error(f"ramp to the safe value failed: {_one_line(exc)}")
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self) -> None:
         """SIGINT, SIGTERM or the end of a run: ramp to and write the safe value, then release."""
         self.active = False
+        if self.backend is not None:
+            self.backend.arm_missed_clock_fault(False)
         self._ramp_to_safe()
         self._release()
         super().destroy_node()
@@ -418,7 +510,7 @@ class StageDriver(LifecycleNode):
         self.sample_stamps.pop(self.k - 64, None)
         self._published_at.pop(self.k - 64, None)
         self.counts["samples"] += 1
-        stamp = Time(nanoseconds=stamp_ns).to_msg()
+        stamp = messages.stamp(stamp_ns)
         # the sample first: it is on the critical path of the round trip, /clock and the true
         # position are not
         self._pending_msg = point_message(stamp, self.frame_id, measured)
@@ -426,9 +518,9 @@ class StageDriver(LifecycleNode):
         self._last_publish_wall = time.monotonic()
         self._published_at.setdefault(self.k, self._last_publish_wall)
         if self.mode == "lockstep" and stamp_ns >= self._next_clock_ns:
-            self._clock_pub.publish(ClockMsg(clock=stamp))
+            self._clock_pub.publish(messages.clock(stamp))
             self._next_clock_ns = stamp_ns + self.clock_period_ns
-        if self._true_pub.get_subscription_count():
+        if self._true_wanted():
             true_position = backend.true_position()
             if true_position is not None:
                 self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
@@ -487,6 +579,11 @@ class StageDriver(LifecycleNode):
                 self._sample_and_publish()
             return
         waiting = self.answered_k < self.k and not self.finished
+        if waiting and self.guard.state is GuardState.FAULT and self.k not in self.sample_stamps:
+            # a backend fault stopped sample k before it went out: take it again (the lockstep
+            # goes on while the output ramps to the safe value; a dead device fails again)
+            self._sample_and_publish()
+            return
         if waiting and time.monotonic() - self._last_publish_wall >= self.retransmit_period:
             self._clock_pub.publish(ClockMsg(clock=self._pending_msg.header.stamp))
             self._position_pub.publish(self._pending_msg)
@@ -525,16 +622,27 @@ class StageDriver(LifecycleNode):
             self.counts["late_commands"] += 1
         self.k = self._next_k
         self._next_k += 1
-        self._sample_and_publish(self._first_stamp_ns + self._stage_time_ns(self.k))
-        # safety runs on the wall clock: a stale controller is stale in real time
+        stamp_ns = self._first_stamp_ns + self._stage_time_ns(self.k)
+        if self.backend is not None and self.backend.hardware_timed:
+            # the card outputs a write at its next sample clock edge: the latest command goes
+            # out before the wait for this tick's edge, so it drives the stage from this sample
+            # on (one period of delay, as over the sim backend); written after the wait it would
+            # go out one edge later, two periods after the sample it answers
+            self._write_output()
+            self._sample_and_publish(stamp_ns)
+        else:
+            self._sample_and_publish(stamp_ns)
+            self._write_output()
+
+    def _write_output(self) -> None:
+        """The guarded output for the next period (safety on the wall clock: stale is real)."""
+        if self.backend is None:
+            return
         now_s = self.get_clock().now().nanoseconds / NS_PER_S
-        if self.backend is not None:
-            try:
-                self.backend.write(
-                    self._to_dac(self.guard.update(now_s, self.period_ns / NS_PER_S))
-                )
-            except BackendFault as exc:
-                self._fault(f"{self.backend_name} backend: {exc}")
+        try:
+            self.backend.write(self._to_dac(self.guard.update(now_s, self.period_ns / NS_PER_S)))
+        except BackendFault as exc:
+            self._fault(f"{self.backend_name} backend: {exc}")
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:

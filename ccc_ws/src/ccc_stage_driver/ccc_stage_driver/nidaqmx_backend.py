@@ -353,6 +353,8 @@ class NidaqmxBackend:
         self._late_write = False
         self._opened = False
         self._closed = False
+        self._late_is_fault = False
+        self._forgive_late = False
 
     # ------------------------------------------------------------------ description
 
@@ -581,13 +583,25 @@ class NidaqmxBackend:
             self._ai._interpreter.check_for_error(code)
         return bool(is_late.value) or (code != 0 and -abs(code) in LATE_ERROR_CODES)
 
+    def arm_missed_clock_fault(self, armed: bool) -> None:
+        """
+        ``armed``: a missed sample clock raises :class:`BackendFault` once (the driver's fault).
+
+        The first wait after arming is forgiven: the card's clock ran on while nobody waited
+        (configured but inactive, or after a ramp), so DAQmx reports missed edges for it. A
+        fault disarms (the driver keeps sampling while it ramps to the safe value); so does
+        ``armed=False`` (the driver's ramps: counted only). Unarmed, late waits are counted only.
+        """
+        self._late_is_fault = self._forgive_late = bool(armed)
+
     def wait_for_sample_clock(self) -> bool:
         """
         Block until the next sample clock edge; True when the loop was late for it.
 
         Late: DAQmx saw a sample clock edge pass since the previous wait (the loop missed a
         period), or the last write did not complete before its edge. Counted in
-        ``late_sample_clocks``. Any other DAQmx problem raises :class:`BackendFault`.
+        ``late_sample_clocks``; when armed (:meth:`arm_missed_clock_fault`) it then raises
+        :class:`BackendFault`. Any other DAQmx problem raises :class:`BackendFault`.
         """
         self._require_running()
         try:
@@ -603,6 +617,14 @@ class NidaqmxBackend:
             late, self._late_write = True, False
         if late:
             self.late_sample_clocks += 1
+        forgiven, self._forgive_late = self._forgive_late, False
+        if late and self._late_is_fault and not forgiven:
+            self._late_is_fault = False
+            raise BackendFault(
+                f"missed sample clock on {self.settings.device} ({self.where}): the loop was "
+                f"late for edge {self.samples} ({self.late_sample_clocks} late of "
+                f"{self.samples}); the output held one period longer"
+            )
         return late
 
     def sample(self) -> NDArray[np.float64]:

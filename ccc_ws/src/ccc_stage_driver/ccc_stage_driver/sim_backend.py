@@ -50,6 +50,9 @@ class SimBackend:
     def wait_for_sample_clock(self) -> bool:
         return False  # the driver's deadlines are the clock
 
+    def arm_missed_clock_fault(self, armed: bool) -> None:
+        """No sample clock of its own: nothing to miss."""
+
     def write(self, volts: NDArray[np.float64]) -> None:
         self._held = np.asarray(volts, float).reshape(2).copy()
 

@@ -373,6 +373,34 @@ def test_a_late_sample_clock_is_reported_and_counted(
     assert stage.close(np.zeros(2)) is None
 
 
+def test_armed_a_missed_sample_clock_is_a_fault_once_after_a_forgiven_first_wait(
+    fake: tuple[str, Any],
+) -> None:
+    address, servicer = fake
+    stage = backend(address)
+    stage.connect()
+    servicer.inject_late(after_samples=0, missed=5)  # the clock ran on before the first wait
+    servicer.inject_late(after_samples=20, missed=1, as_error=False)
+    servicer.inject_late(after_samples=40, missed=1)
+    stage.arm_missed_clock_fault(True)
+    late = []
+    with pytest.raises(BackendFault) as caught:
+        for _ in range(100):
+            late.append(stage.wait_for_sample_clock())
+            stage.sample()
+            stage.write(np.array([1.0, 1.0]))
+    # the first wait is late (5 edges missed) but forgiven; the 16th, after 20 edges, raises
+    assert late[0] is True and not any(late[1:]) and len(late) == 15
+    message = str(caught.value)
+    assert "missed sample clock" in message and one_line(message)
+    assert stage.late_sample_clocks == 2
+    # one fault only: later missed clocks are counted while the driver ramps to safe
+    late = [stage.wait_for_sample_clock() for _ in range(30)]
+    assert sum(late) == 1 and stage.late_sample_clocks == 3
+    stage.arm_missed_clock_fault(False)
+    assert stage.close(np.zeros(2)) is None
+
+
 def test_a_write_that_missed_its_sample_clock_makes_the_next_wait_late(
     fake: tuple[str, Any],
 ) -> None:
