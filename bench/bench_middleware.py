@@ -98,13 +98,13 @@ def measure_suite(
         while time.monotonic() < end:
             reports = driver_reports(arrays)
             for report in reports[seen:]:
-                marks.append((report, cpu_seconds(pids)))
+                marks.append((report, cpu_seconds(pids), [cpu_seconds([pid]) for pid in pids]))
             seen = len(reports)
             time.sleep(0.02)
     finally:
         stop_all(processes)
         client.close()
-    (first, cpu0), (last, cpu1) = marks[1], marks[-1]
+    (first, cpu0, each0), (last, cpu1, each1) = marks[1], marks[-1]
     samples = int(last["samples"]) - int(first["samples"])
     late = int(last["late_commands"]) - int(first["late_commands"])
     row = {
@@ -116,6 +116,10 @@ def measure_suite(
         "window_s": len(marks) - 2,
         "samples_per_s": samples / max(len(marks) - 2, 1),
         "cpu_us_per_sample": (cpu1 - cpu0) / max(samples, 1) * 1e6,
+        "cpu_us_per_sample_by_process": {
+            process.name: round((b - a) / max(samples, 1) * 1e6, 1)
+            for process, a, b in zip(processes, each0, each1)
+        },
         "loadavg": [round(x, 2) for x in os.getloadavg()],
     }
     if not lockstep:
@@ -150,7 +154,8 @@ def compare(suite: dict[str, Any], pair: dict[str, Any]) -> dict[str, Any]:
         print(
             f"{suite['label']}: {suite['samples_per_s']:,.0f} samples/s ({speed:.2f}x the bare "
             f"pair's {pair['steps_per_s']:,.0f}); CPU {suite['cpu_us_per_sample']:.0f} us/sample "
-            f"({cpu_ratio:.2f}x the pair's {bare_cpu_per_step(pair):.0f}); load {load}",
+            f"({cpu_ratio:.2f}x the pair's {bare_cpu_per_step(pair):.0f}{_by_process(suite)}); "
+            f"load {load}",
             flush=True,
         )
         return {"suite": suite, "bare_pair": pair, "speed_ratio": speed, "cpu_ratio": cpu_ratio}
@@ -162,10 +167,18 @@ def compare(suite: dict[str, Any], pair: dict[str, Any]) -> dict[str, Any]:
         f"%: {late_pp:+.2f} pp), tick lateness p50 {lat['p50']:.3f} p99 {lat['p99']:.3f} max "
         f"{lat['max']:.3f} ms, {suite['skipped_ticks']} skipped; CPU "
         f"{suite['cpu_us_per_sample']:.0f} us/sample ({cpu_ratio:.2f}x the pair's "
-        f"{bare_cpu_per_step(pair):.0f}); load {load}",
+        f"{bare_cpu_per_step(pair):.0f}{_by_process(suite)}); load {load}",
         flush=True,
     )
     return {"suite": suite, "bare_pair": pair, "late_pp_over_pair": late_pp, "cpu_ratio": cpu_ratio}
+
+
+def _by_process(suite: dict[str, Any]) -> str:
+    """'; driver 300, controller 250 ...' where the suite ran as several processes."""
+    parts = suite["cpu_us_per_sample_by_process"]
+    if len(parts) < 2:
+        return ""
+    return ": " + ", ".join(f"{name} {us:.0f}" for name, us in parts.items())
 
 
 def demo_seconds() -> float:

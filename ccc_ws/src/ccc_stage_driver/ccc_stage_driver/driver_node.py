@@ -75,7 +75,7 @@ from ccc_stage_driver.parameters import (
     TABLE,
     validate_guard_parameters,
 )
-from ccc_stage_driver.safety import CommandGuard, GuardState, SensorMonitor
+from ccc_stage_driver.safety import CommandGuard, float_pair, GuardState, SensorMonitor
 
 
 #: How often the graph is searched for a second commander or a second driver.
@@ -116,7 +116,7 @@ def _reported(transition: Callable[..., TransitionCallbackReturn]) -> Callable[.
 
 
 def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
-    x, y = np.reshape(xy, 2).tolist()
+    x, y = float_pair(xy)
     return messages.point_stamped(stamp, frame_id, x, y)
 
 

@@ -40,6 +40,22 @@ class GuardState(Enum):
     FAULT = "fault"
 
 
+def float_pair(values: ArrayLike) -> tuple[float, float]:
+    """
+    The two numbers of a ``(2,)`` input as Python floats.
+
+    A float64 ``(2,)`` array or a 2-tuple (what the driver passes every sample) skips numpy's
+    ``reshape`` dispatch, about 1 us a call; anything else goes through it (and its errors).
+    """
+    if type(values) is np.ndarray and values.shape == (2,):
+        x, y = values.tolist()
+    elif type(values) is tuple and len(values) == 2:
+        x, y = values
+    else:
+        x, y = np.reshape(values, 2).tolist()
+    return float(x), float(y)
+
+
 @dataclass(frozen=True)
 class GuardConfig:
     u_min: tuple[float, float] = (DEFAULT_COMMAND_MIN_V, DEFAULT_COMMAND_MIN_V)
@@ -120,7 +136,7 @@ class CommandGuard:
         if self.state is GuardState.FAULT:
             self.refused += 1
             return f"latched fault ({self.fault_reason}); call ~/reset once it is cleared"
-        u_x, u_y = (float(v) for v in np.reshape(command, 2))
+        u_x, u_y = float_pair(command)
         (lo_x, lo_y), (hi_x, hi_y) = self.config.u_min, self.config.u_max
         margin = self.config.refuse_margin
         if not (math.isfinite(u_x) and math.isfinite(u_y)):
@@ -193,13 +209,12 @@ class CommandGuard:
 
         Exact, so a slew limit that does not bind leaves every command bit for bit as sent.
         """
-        goals = np.reshape(goal, 2).astype(float).tolist()
         return np.array(
             [
                 target
                 if abs(target - current) <= step
                 else current + math.copysign(step, target - current)
-                for current, target in zip(self.output.tolist(), goals)
+                for current, target in zip(self.output.tolist(), float_pair(goal))
             ]
         )
 
@@ -232,8 +247,8 @@ class SensorMonitor:
         self._output_span = [[math.inf, -math.inf], [math.inf, -math.inf]]
 
     def check(self, position: ArrayLike, output: ArrayLike, dt: float) -> Optional[str]:
-        x, y = (float(v) for v in np.reshape(position, 2))
-        outputs = [float(v) for v in np.reshape(output, 2)]
+        x, y = float_pair(position)
+        outputs = float_pair(output)
         limits = self.limits
         if not (math.isfinite(x) and math.isfinite(y)):
             return f"sensor reading ({x}, {y}) m is not finite: check the sensor and its cable"
