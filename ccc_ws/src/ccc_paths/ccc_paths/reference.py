@@ -15,6 +15,7 @@ ROS-free: numpy only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Optional
 
 import numpy as np
@@ -211,21 +212,34 @@ class ReferenceBuffer:
         if period > 4 * self._typical_period:
             return None  # a chunk in between has not arrived yet
         w = (t_ns - times[i - 1]) / period
-        lo, hi = ref.row(i - 1), ref.row(i)
+        return _interpolated(ref, i - 1, float(w), t_ns)
 
-        def lerp(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-            return (1.0 - w) * a + w * b
 
-        tangent = lerp(lo.tangent, hi.tangent)
-        tangent /= np.linalg.norm(tangent, axis=-1, keepdims=True)
-        return Reference(
-            np.array([t_ns], np.int64),
-            lerp(lo.position, hi.position),
-            lerp(lo.velocity, hi.velocity),
-            lerp(lo.acceleration, hi.acceleration),
-            tangent,
-            lerp(lo.curvature, hi.curvature),
-        )
+def _interpolated(ref: Reference, lo: int, w: float, t_ns: int) -> Reference:
+    """
+    The reference between rows ``lo`` and ``lo + 1``: ``(1 - w) a + w b``, the tangent renormed.
+
+    In Python floats (the same IEEE operations as the arrays' ``(1.0 - w) * a + w * b``): a
+    real-time sample is never on the grid, so this runs every period, and numpy's per-call cost on
+    arrays of two numbers made it a sixth of the controller's time.
+    """
+    a = 1.0 - w
+    rows = slice(lo, lo + 2)
+    (px0, py0), (px1, py1) = ref.position[rows].tolist()
+    (vx0, vy0), (vx1, vy1) = ref.velocity[rows].tolist()
+    (ax0, ay0), (ax1, ay1) = ref.acceleration[rows].tolist()
+    (tx0, ty0), (tx1, ty1) = ref.tangent[rows].tolist()
+    k0, k1 = ref.curvature[rows].tolist()
+    tx, ty = a * tx0 + w * tx1, a * ty0 + w * ty1
+    norm = math.sqrt(tx * tx + ty * ty)
+    return Reference(
+        np.array([t_ns], np.int64),
+        np.array([[a * px0 + w * px1, a * py0 + w * py1]]),
+        np.array([[a * vx0 + w * vx1, a * vy0 + w * vy1]]),
+        np.array([[a * ax0 + w * ax1, a * ay0 + w * ay1]]),
+        np.array([[tx / norm, ty / norm]]),
+        np.array([a * k0 + w * k1]),
+    )
 
 
 def _at_rest(row: Reference, t_ns: int) -> Reference:

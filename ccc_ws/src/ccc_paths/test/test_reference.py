@@ -118,3 +118,23 @@ def test_a_new_trajectory_replaces_the_old_one():
     buffer.insert(10 * NS_PER_S, later)
     assert buffer.t0_ns == 10 * NS_PER_S and len(buffer.samples) == 100
     np.testing.assert_array_equal(buffer.lookup(10 * NS_PER_S).position, later.position[:1])
+
+
+def test_interpolation_between_samples_equals_the_array_formula_bit_for_bit():
+    path = build_preset("line_circle", PresetParams())
+    n = int(path.duration * RATE) + 1
+    ref = reference_from_path(path, sample_times_ns(0, RATE, n))
+    buffer = chunked_buffer(ref, 1000)
+    rng = np.random.default_rng(5)
+    fields = ("position", "velocity", "acceleration", "curvature")
+    for i in rng.integers(1, n - 1, 300):
+        offset = int(rng.integers(1, 1_000_000))
+        got = buffer.lookup(int(ref.t_ns[i]) + offset)
+        w = offset / 1_000_000
+        for name in fields:
+            rows = getattr(ref, name)[i:i + 2]
+            np.testing.assert_array_equal(getattr(got, name)[0], (1.0 - w) * rows[0] + w * rows[1])
+        tangent = (1.0 - w) * ref.tangent[i] + w * ref.tangent[i + 1]
+        np.testing.assert_array_equal(got.tangent[0], tangent / np.linalg.norm(tangent))
+        assert got.t_ns.tolist() == [int(ref.t_ns[i]) + offset]
+        assert got.position.shape == (1, 2) and got.curvature.shape == (1,)
