@@ -17,7 +17,8 @@ from /proc) are differences over that window. The bare pair (bench/bare_pair.py)
 each suite run in the same configuration; the ratio suite / bare pair is printed with the load
 average.
 
-    python bench/bench_middleware.py [--seconds 6] [--skip-demo] [--json bench/middleware.json]
+    python bench/bench_middleware.py [--seconds 6] [--skip-demo] [--only LABEL] [--repeat N]
+        [--json bench/middleware.json]
 """
 
 from __future__ import annotations
@@ -197,6 +198,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=6.0, help="steady-state window per run")
     parser.add_argument("--skip-demo", action="store_true")
+    parser.add_argument(
+        "--only", help="run only the configurations whose label contains this, e.g. 'separate'"
+    )
+    parser.add_argument("--repeat", type=int, default=1, help="run each configuration N times")
     parser.add_argument("--json", type=Path, help="write every row to this JSON file")
     args = parser.parse_args(argv)
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
@@ -208,7 +213,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         ("real time 2 kHz, composed", True, False, 2000.0, "realtime", True),
     )
     results = []
-    for label, compose, lockstep, rate, mode, one_process in runs:
+    for label, compose, lockstep, rate, mode, one_process in runs * args.repeat:
+        if args.only and args.only not in label:
+            continue
         suite = measure_suite(label, compose, lockstep, rate, args.seconds)
         results.append(compare(suite, bare(mode, rate, args.seconds, one_process)))
     if not args.skip_demo:
