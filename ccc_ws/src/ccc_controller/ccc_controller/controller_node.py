@@ -28,6 +28,7 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -55,7 +56,11 @@ from ccc_controller.parameters import (
 )
 from ccc_controller.watchdog import DivergenceWatchdog
 from ccc_paths.reference import NS_PER_S, ReferenceBuffer, sample_count, sample_times_ns
-from ccc_paths.reference_codec import path_span_from_description, reference_from_message
+from ccc_paths.reference_codec import (
+    path_span_from_description,
+    reference_from_cdr,
+    reference_from_message,
+)
 
 
 def _plain(values: Mapping[str, Any]) -> dict[str, Any]:
@@ -150,7 +155,7 @@ class ControllerNode(Node):
         self._setpoint_wanted = subscription_count(self._setpoint_pub)
         self._config_pub = self.create_publisher(String, topics.CONTROLLER_CONFIG, qos.LATCHED)
         self.create_subscription(
-            MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference, qos.REFERENCE
+            MultiDOFJointTrajectory, topics.REFERENCE, self._on_reference, qos.REFERENCE, raw=True
         )
         self.create_subscription(
             String, topics.PATH_DESCRIPTION, self._on_description, qos.LATCHED
@@ -200,15 +205,19 @@ class ControllerNode(Node):
         self._config_pub.publish(String(data=json.dumps(document)))
 
     # reference --------------------------------------------------------------------------------
-    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
-        if not msg.points:
-            return
+    def _on_reference(self, data: bytes) -> None:
+        """A chunk, taken serialized: read from its bytes (``reference_from_cdr``), 2 ms not 35."""
         try:
-            chunk = reference_from_message(msg)
-            t0_ns = Time.from_msg(msg.header.stamp).nanoseconds
+            decoded = reference_from_cdr(data)
+            if decoded is None:  # a layout the byte reader does not take: rclpy's objects
+                msg = deserialize_message(data, MultiDOFJointTrajectory)
+                decoded = Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg)
+            t0_ns, chunk = decoded
+            if not len(chunk):
+                return
             for accepted in self._screen_new_path(t0_ns, chunk):
                 self.reference.insert(t0_ns, accepted)
-        except (ValueError, OverflowError) as exc:
+        except (ValueError, OverflowError, RuntimeError) as exc:  # RuntimeError: rclpy's CDR
             self.counts["refused_reference_chunks"] += 1
             self.get_logger().error(
                 f"ignored a /ccc/reference chunk: {exc}; the controller keeps the reference it "

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import json
 import math
+import struct
+from typing import Optional
 
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import Pose, PoseStamped, Transform, Twist, Vector3
@@ -174,10 +176,15 @@ def reference_from_message(msg: MultiDOFJointTrajectory) -> Reference:
             acc.linear.x,
             acc.linear.y,
         )
+    return _checked_reference(t_ns, values)
+
+
+def _checked_reference(t_ns: np.ndarray, values: np.ndarray) -> Reference:
+    """The decoded chunk from its times (ns) and the nine numbers per point, checked."""
     if not np.all(np.isfinite(values)):
         bad = int(np.argmin(np.all(np.isfinite(values), axis=1)))
         raise ValueError(f"point {bad} has a value that is not finite")
-    if n > 1 and not np.all(np.diff(t_ns) > 0):
+    if len(t_ns) > 1 and not np.all(np.diff(t_ns) > 0):
         raise ValueError("the points' times do not increase")
     velocity = values[:, 4:6]
     return Reference(
@@ -188,3 +195,70 @@ def reference_from_message(msg: MultiDOFJointTrajectory) -> Reference:
         decode_heading(values[:, 2:4]),
         decode_curvature(values[:, 6], velocity),
     )
+
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_TRANSFORM = struct.Struct("<7d")
+_TWIST = struct.Struct("<6d")
+_LITTLE_ENDIAN_CDR = b"\x00\x01\x00\x00"
+
+
+def _aligned(offset: int, alignment: int) -> int:
+    return offset + (-offset % alignment)
+
+
+def reference_from_cdr(data: bytes) -> Optional[tuple[int, Reference]]:
+    """
+    (t0 ns, chunk) of a serialized ``/ccc/reference`` chunk, read straight from its CDR bytes.
+
+    rclpy's conversion of a 1000-sample ``MultiDOFJointTrajectory`` into Python objects takes
+    about 32 ms here (eight messages per point, each built by its constructor), which stalled a
+    real-time controller for longer than the driver's command timeout whenever a path arrived
+    mid-run. This walks the XCDR1 little-endian layout (alignment counted after the 4-byte
+    encapsulation header) with ``struct`` in about 2 ms. None for any other layout (another
+    encoding, a point without exactly one transform, velocity and acceleration): decode those
+    with rclpy and :func:`reference_from_message`, which names what is wrong. ValueError for bytes
+    that end early, a value that is not finite, or times that do not increase.
+    """
+    if data[:4] != _LITTLE_ENDIAN_CDR:
+        return None
+    body = memoryview(data)[4:]
+    try:
+        sec, nanosec = _STAMP.unpack_from(body, 0)
+        (length,) = _U32.unpack_from(body, 8)
+        offset = _aligned(12 + length, 4)
+        (names,) = _U32.unpack_from(body, offset)
+        offset += 4
+        for _ in range(names):
+            (length,) = _U32.unpack_from(body, offset)
+            offset = _aligned(offset + 4 + length, 4)
+        (n,) = _U32.unpack_from(body, offset)
+        offset += 4
+        t0_ns = sec * NS_PER_S + nanosec
+        t_ns = np.empty(n, np.int64)
+        values = np.empty((n, 9))
+        for i in range(n):
+            offset = _aligned(offset, 4)
+            if _U32.unpack_from(body, offset)[0] != 1:
+                return None
+            offset = _aligned(offset + 4, 8)
+            tx, ty, _, _, _, qz, qw = _TRANSFORM.unpack_from(body, offset)
+            offset += 56
+            if _U32.unpack_from(body, offset)[0] != 1:
+                return None
+            offset = _aligned(offset + 4, 8)
+            vx, vy, _, _, _, wz = _TWIST.unpack_from(body, offset)
+            offset += 48
+            if _U32.unpack_from(body, offset)[0] != 1:
+                return None
+            offset = _aligned(offset + 4, 8)
+            ax, ay = _TWIST.unpack_from(body, offset)[:2]
+            offset += 48
+            dsec, dnanosec = _STAMP.unpack_from(body, offset)
+            offset += 8
+            t_ns[i] = t0_ns + dsec * NS_PER_S + dnanosec
+            values[i] = (tx, ty, qz, qw, vx, vy, wz, ax, ay)
+    except struct.error:
+        raise ValueError(f"a chunk of {len(data)} bytes ends inside its points") from None
+    return t0_ns, _checked_reference(t_ns, values)

@@ -5,6 +5,7 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import PoseStamped, Transform, Twist
 from nav_msgs.msg import Path as PathMsg
 import numpy as np
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
@@ -16,7 +17,12 @@ from ccc_paths.reference import (
     reference_from_path,
     sample_times_ns,
 )
-from ccc_paths.reference_codec import path_message, reference_chunk_message, reference_from_message
+from ccc_paths.reference_codec import (
+    path_message,
+    reference_chunk_message,
+    reference_from_cdr,
+    reference_from_message,
+)
 
 T0_NS = 1_700_000_000_123_456_789
 
@@ -89,3 +95,41 @@ def test_path_equals_the_constructed_message():
         expected.poses.append(pose)
     assert built == expected
     assert deserialize_message(serialize_message(built), type(expected)) == expected
+
+
+FIELDS = ("t_ns", "position", "velocity", "acceleration", "tangent", "curvature")
+
+
+@pytest.mark.parametrize(
+    "frame_id, joints", [("stage", ["stage_xy"]), ("", []), ("s/2", ["a", "bc"])]
+)
+def test_the_byte_reader_equals_rclpys_objects_decoded(frame_id, joints):
+    ref = _reference()
+    msg = reference_chunk_message(T0_NS, ref, frame_id)
+    msg.joint_names = joints  # every alignment of the strings before the points
+    t0_ns, fast = reference_from_cdr(serialize_message(msg))
+    slow = reference_from_message(deserialize_message(serialize_message(msg), type(msg)))
+    assert t0_ns == T0_NS
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+
+
+def test_the_byte_reader_leaves_other_layouts_to_rclpy_and_refuses_what_rclpy_would():
+    ref = _reference()
+    msg = reference_chunk_message(T0_NS, ref, "stage")
+    msg.points[7].velocities = []  # no velocity: the object decoder names it
+    assert reference_from_cdr(serialize_message(msg)) is None
+    with pytest.raises(ValueError, match="point 7 has 1 transforms, 0 velocities"):
+        reference_from_message(msg)
+    data = serialize_message(reference_chunk_message(T0_NS, ref, "stage"))
+    assert reference_from_cdr(b"\x00\x00" + data[2:]) is None  # big-endian: not ours
+    with pytest.raises(ValueError, match="ends inside its points"):
+        reference_from_cdr(data[: len(data) // 2])
+    bad = reference_chunk_message(T0_NS, ref, "stage")
+    bad.points[3].transforms[0].translation.x = float("nan")
+    with pytest.raises(ValueError, match="point 3 has a value that is not finite"):
+        reference_from_cdr(serialize_message(bad))
+    empty = reference_chunk_message(T0_NS, ref, "stage")
+    empty.points = []
+    t0_ns, chunk = reference_from_cdr(serialize_message(empty))
+    assert t0_ns == T0_NS and len(chunk) == 0
