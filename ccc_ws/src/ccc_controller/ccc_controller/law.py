@@ -642,17 +642,9 @@ def _finite_floats(
         tx, ty = tangent.tolist()  # type: ignore[attr-defined]
         mx, my = measured.tolist()  # type: ignore[attr-defined]
         kappa = float(curvature)  # type: ignore[arg-type]
-        finite = (
-            isfinite(rx)
-            and isfinite(ry)
-            and isfinite(vx)
-            and isfinite(vy)
-            and isfinite(tx)
-            and isfinite(ty)
-            and isfinite(kappa)
-            and isfinite(mx)
-            and isfinite(my)
-        )
+        # a NaN or an infinity makes the sum non-finite; so may an overflow of finite inputs,
+        # which then takes the numpy validation: the same results, only slower
+        finite = isfinite(rx + ry + vx + vy + tx + ty + kappa + mx + my)
     except (TypeError, ValueError):
         return None
     return (rx, ry, vx, vy, tx, ty, kappa, mx, my) if finite else None
@@ -752,26 +744,29 @@ class _OutputSlots:
     ROWS: Final[int] = 256
     # per row: command, unsaturated, error, contour vector (x, y each), signed contour error
     _NUMBERS: Final = struct.Struct("<9d")
-    _FLAGS: Final = struct.Struct("<2?")
 
     def __init__(self) -> None:
         self._next = self.ROWS
+        # ``saturated`` has four possible values: one shared read-only array each, indexed
+        # x + 2 y (nothing can write to them, so sharing changes nothing a caller can see)
+        self._flag_pairs = []
+        for index in range(4):
+            pair = np.array([bool(index & 1), bool(index & 2)])
+            pair.setflags(write=False)
+            self._flag_pairs.append(pair)
 
     def _refill(self) -> None:
         numbers = np.zeros((self.ROWS, 9), dtype="<f8")
-        flags = np.zeros((self.ROWS, 2), dtype=np.bool_)
         self._number_bytes = memoryview(numbers).cast("B")
-        self._flag_bytes = memoryview(flags).cast("B")
         numbers = numbers.view()
-        flags = flags.view()
         numbers.setflags(write=False)
-        flags.setflags(write=False)
-        self._command = numbers[:, 0:2]
-        self._unsaturated = numbers[:, 2:4]
-        self._error = numbers[:, 4:6]
-        self._vector = numbers[:, 6:8]
+        # the row views made here in one C loop each: indexing a block per step costs ~0.1 us a
+        # view, a list lookup ~0.02
+        self._command = list(numbers[:, 0:2])
+        self._unsaturated = list(numbers[:, 2:4])
+        self._error = list(numbers[:, 4:6])
+        self._vector = list(numbers[:, 6:8])
         self._signed = numbers[:, 8]
-        self._saturated = flags
         self._next = 0
 
     def output(
@@ -806,7 +801,6 @@ class _OutputSlots:
             vector_y,
             signed,
         )
-        self._FLAGS.pack_into(self._flag_bytes, 2 * row, saturated_x, saturated_y)
         # The generated __init__ of a frozen dataclass sets each field through
         # object.__setattr__ (~0.1 us a field, 1.4 us for these two objects); neither class has a
         # __post_init__, so filling the instance dictionary builds the same objects in a third of
@@ -824,7 +818,7 @@ class _OutputSlots:
                 "unsaturated": self._unsaturated[row],
                 "error": self._error[row],
                 "contour": contour,
-                "saturated": self._saturated[row],
+                "saturated": self._flag_pairs[saturated_x + 2 * saturated_y],
             },
         )
         return output
@@ -861,6 +855,8 @@ class CrossCouplingController:
             _scalar_coefficients(config, self._coefficients) if self._unbatched else None
         )
         self._outputs = _OutputSlots()
+        if self._unbatched:  # one call less per sample (~0.15 us of a 5 us step)
+            self.step = self._step_scalar  # type: ignore[method-assign]
         # the integrator I_k (V): an array for a batch, two floats for the scalar path
         self._integrator: FloatArray = np.zeros(self._shape)
         self._integrator_x = self._integrator_y = 0.0
