@@ -314,9 +314,7 @@ class StageDriver(LifecycleNode):
 
     @_reported
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.active = False
-        if self.backend is not None:
-            self.backend.arm_missed_clock_fault(False)
+        self._stop_sampling()
         self._ramp_to_safe()
         self._publish_diagnostics()
         return super().on_deactivate(state)
@@ -328,20 +326,16 @@ class StageDriver(LifecycleNode):
 
     @_reported
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.active = False
-        if self.backend is not None:
-            self.backend.arm_missed_clock_fault(False)
+        self._stop_sampling()
         self._ramp_to_safe()
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """A transition failed with an error: safe value where reachable, device released."""
-        self.active = False
         if self.backend is None:  # a configure that failed half-way: its device is ours
             self.backend, self._opening = self._opening, None
-        if self.backend is not None:
-            self.backend.arm_missed_clock_fault(False)
+        self._stop_sampling()
         self._fault(f"lifecycle error: {self._transition_problem or 'a transition failed'}")
         try:
             self._ramp_to_safe()
@@ -350,11 +344,15 @@ class StageDriver(LifecycleNode):
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
-    def destroy_node(self) -> None:
-        """SIGINT, SIGTERM or the end of a run: ramp to and write the safe value, then release."""
+    def _stop_sampling(self) -> None:
+        """No more ticks; a missed sample clock is no longer a fault."""
         self.active = False
         if self.backend is not None:
             self.backend.arm_missed_clock_fault(False)
+
+    def destroy_node(self) -> None:
+        """SIGINT, SIGTERM or the end of a run: ramp to and write the safe value, then release."""
+        self._stop_sampling()
         self._ramp_to_safe()
         self._release()
         super().destroy_node()
@@ -585,7 +583,7 @@ class StageDriver(LifecycleNode):
             self._sample_and_publish()
             return
         if waiting and time.monotonic() - self._last_publish_wall >= self.retransmit_period:
-            self._clock_pub.publish(ClockMsg(clock=self._pending_msg.header.stamp))
+            self._clock_pub.publish(messages.clock(self._pending_msg.header.stamp))
             self._position_pub.publish(self._pending_msg)
             self._last_publish_wall = time.monotonic()
 

@@ -233,11 +233,11 @@ def _collect(reader: BagReader, bag: Path, names: dict[str, str]) -> dict[str, l
     role = {topic: key for key, topic in names.items()}
     streams = {"position": data["positions"], "command": data["commands"]}
     contours = data["contours"]
-    others = []
+    others: set[str] = set()
     for raw in reader.raw_messages(tuple(names.values())):
         kind = role[raw.topic]
         if kind not in ("position", "command", "contour"):
-            others.append(raw.topic)
+            others.add(raw.topic)
             continue
         if raw.msgtype not in STAMPED_XYZ_TYPES:
             raise BagReadError(
@@ -258,7 +258,7 @@ def _collect(reader: BagReader, bag: Path, names: dict[str, str]) -> dict[str, l
     if not others:
         return data
     try:
-        for raw, message in reader.messages(tuple(set(others))):
+        for raw, message in reader.messages(tuple(others)):
             kind = role[raw.topic]
             if kind == "description":
                 data["descriptions"].append(message.data)
