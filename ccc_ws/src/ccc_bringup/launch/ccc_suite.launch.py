@@ -9,13 +9,14 @@ Arguments: ``lockstep:=true``, ``record:=out/bag``, ``namespace:=stage2``, ``com
 Starts the nodes of ccc_bringup.suite.SUITE (the same list and parameter files ccc_bringup uses on
 pip-only machines), each as its own process, or with composition:=true all in one
 ``ccc_container`` process (one executor, intra-process delivery: docs/performance.md). With
-record:=DIR it also runs `ros2 bag record` (rosbag2, MCAP) on the ccc topics. With namespace:=NS
+record:=DIR it also runs the project's ``bag_recorder`` (a rosbag2 MCAP bag that ``ccc_report``
+scores; rosbag2 itself is not needed) on the ccc topics. With namespace:=NS
 every node (and the recorder) runs under /NS with /clock remapped to /NS/clock, so a second suite
 runs beside the first in one ROS domain.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -30,23 +31,15 @@ def _nodes(context):
     namespace = topics.normalize_namespace(LaunchConfiguration("namespace").perform(context))
     # /clock is absolute (rclpy's time source): each suite gets its own, as in ccc_bringup
     remappings = [(topics.CLOCK, f"{namespace}{topics.CLOCK}")] if namespace else []
-    actions = []
-    if record:
-        # absolute names of this suite's topics (its /clock is /NS/clock), so `ros2 bag record`
-        # records this suite only, whatever namespace it resolves relative names in
-        names = [
-            f"{namespace}{name}" if name == topics.CLOCK else topics.resolve(name, namespace)
-            for name in topics.RECORDED
-        ]
-        cmd = ["ros2", "bag", "record", "-s", "mcap", "-o", record, *names]
-        actions.append(ExecuteProcess(cmd=cmd, output="screen"))
     if LaunchConfiguration("composition").perform(context).lower() in ("1", "true", "yes"):
         arguments = (["--lockstep"] if lockstep else []) + (
             ["--namespace", namespace] if namespace else []
         )
         state = LaunchConfiguration("driver_state").perform(context)
         arguments += ["--set", f"stage_driver:initial_state:={state}"]
-        actions.append(
+        # the recorder composed with the nodes, as `ccc_container --record` runs it
+        arguments += ["--record", record] if record else []
+        return [
             Node(
                 package="ccc_bringup",
                 executable="ccc_container",
@@ -54,8 +47,22 @@ def _nodes(context):
                 arguments=arguments,
                 output="screen",
             )
+        ]
+    actions = []
+    if record:
+        # the project's recorder (rosbag2's format, MCAP), first, so nothing sampled is missed;
+        # in the suite's namespace, its relative topic names and /clock remap as the nodes' are
+        actions.append(
+            Node(
+                package="ccc_tools",
+                executable="bag_recorder",
+                name="bag_recorder",
+                namespace=namespace or None,
+                remappings=remappings,
+                parameters=[{"output": record}],
+                output="screen",
+            )
         )
-        return actions
     driver_state = LaunchConfiguration("driver_state").perform(context)
     for spec in SUITE:
         overrides = dict(spec.overrides)

@@ -124,4 +124,13 @@ def test_the_launch_file_declares_the_namespace_and_needs_no_bag_library():
     }
     assert declared["namespace"]["default_value"] == "" and "lockstep" in declared
     assert "namespace=namespace or None" in source
-    assert "topics.CLOCK" in source and "ccc_tools" not in source and "rosbags" not in source
+    imported = {
+        name.split(".")[0]
+        for node in ast.walk(ast.parse(source))
+        if isinstance(node, (ast.Import, ast.ImportFrom))
+        for name in ([node.module] if isinstance(node, ast.ImportFrom) else
+                     [alias.name for alias in node.names])
+    }
+    assert "topics.CLOCK" in source and not {"ccc_tools", "rosbags"} & imported
+    # record:=DIR runs the project's recorder: `ros2 bag` is not there on a pip-only machine
+    assert '"ros2", "bag"' not in source and 'executable="bag_recorder"' in source
