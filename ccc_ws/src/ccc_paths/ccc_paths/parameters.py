@@ -239,10 +239,13 @@ PROGRAM_TABLE: ParameterTable = (
     ParameterSpec(
         "path_scale",
         1e-6,
-        "program placement: m on the stage per program mm (1e-6: a program mm is a um)",
-        unit="m/mm",
+        "program placement: m on the stage per program unit (1e-6: a program mm is a um; "
+        "1.0: a CSV in metres); the range check against the stage is the real limit",
+        unit="m/unit",
+        # wide on purpose: what limits a placement is whether it fits the stage (checked on
+        # every move before anything moves), not the unit a program is written in
         low=1e-12,
-        high=1e-3,
+        high=1.0,
     ),
     *per_axis(
         "path_offset",

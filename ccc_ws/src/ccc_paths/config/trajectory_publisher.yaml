@@ -47,7 +47,7 @@ trajectory_publisher:
     # A program instead of the preset (ccc_paths.program_path): read, placed, checked, planned.
     path_file: ""                       # G-code .ngc/.gcode/.nc/.tap or CSV .csv; "": the preset
     path_format: auto                   # auto (by extension) | gcode | csv (read-only)
-    path_scale: 1.0e-6                  # m per program mm (a program mm is a um on the stage)
+    path_scale: 1.0e-6                  # m per program unit (a program mm is a um; 1.0: metres)
     path_offset_x: 2.5e-5               # m, where the program origin lands
     path_offset_y: 2.5e-5               # m
     path_rotation: 0.0                  # rad, counter-clockwise

@@ -113,3 +113,21 @@ def test_a_rapid_that_stops_before_a_contour_move_is_followed_by_a_settle(tmp_pa
     assert path.segments[1].duration == 0.25
     junction = path.segment_times[4]
     assert np.hypot(*path.sample(junction).velocity[0]) == pytest.approx(1e-6, rel=1e-9)
+
+
+def test_a_csv_in_metres_runs_with_path_scale_one(tmp_path: Path) -> None:
+    """SI programs (path_scale 1.0) are accepted; whether they fit the stage is the limit."""
+    metres = write(tmp_path, "si.csv", "x,y\n0,0\n2.0e-6,0\n2.0e-6,1.0e-6\n")
+    millimetres = write(tmp_path, "mm.csv", "x,y\n0,0\n2,0\n2,1\n")
+    values = {**defaults(TABLE), "path_file": metres, "path_scale": 1.0, "path_offset_x": 25e-6}
+    assert validate_parameters(values) is None
+    si = load_path(metres, source_from_parameters(values).placement, LIMITS, LOW, HIGH)
+    mm = load_path(millimetres, CENTRE, LIMITS, LOW, HIGH)
+    np.testing.assert_allclose(
+        [s.end for s in si.segments], [s.end for s in mm.segments], rtol=0, atol=1e-18
+    )
+    assert si.duration == pytest.approx(mm.duration, rel=1e-12)
+    # the same file read as micrometres per unit would not fit: the range check says so
+    with pytest.raises(ProgramError, match="leaves the stage range"):
+        load_path(metres, Placement(scale=30.0, offset=(25e-6, 25e-6)), LIMITS, LOW, HIGH)
+    assert "path_scale" in validate_parameters({**values, "path_scale": 2.0})
