@@ -12,7 +12,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 ENV = source $(VENV)/bin/activate && export AMENT_PREFIX_PATH=$$VIRTUAL_ENV && source $(WS)/install/setup.bash
 
-.PHONY: demo program commission test build offline bench clean venv
+.PHONY: demo program commission test build offline bench clean venv cli
 
 venv: $(STAMP)
 $(STAMP): requirements.txt
@@ -55,7 +55,14 @@ offline: $(STAMP)
 	source $(VENV)/bin/activate && PYTHONPATH=$(WS)/src/ccc_common:$(WS)/src/ccc_paths:$(WS)/src/ccc_controller:$(WS)/src/ccc_sim:$(WS)/src/ccc_tools \
 	  python -m ccc_tools.offline_experiment --rate $(RATE)
 
-test: build
+# The real ros2 command line (ros2 run/launch/param/lifecycle...) for the tests of the README's
+# ros2 lines, from ../shared/ros2cli when this checkout sits beside it (under 0.1 s once
+# installed); without it (and without /opt/ros/jazzy) those tests skip and say how to get it.
+ROS2CLI_INSTALL := ../shared/ros2cli/install.sh
+cli: $(STAMP)
+	@if [ -f $(ROS2CLI_INSTALL) ]; then bash $(ROS2CLI_INSTALL) $(VENV); fi
+
+test: build cli
 	$(ENV) && export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( RANDOM % 100 + 100 ))} && python -m pytest -q
 
 bench: build
