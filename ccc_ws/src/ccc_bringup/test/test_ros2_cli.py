@@ -162,14 +162,16 @@ def report_row(output: str, label: str) -> tuple[float, float]:
     raise AssertionError(f"no row for {label!r} in:\n{output}")
 
 
-def offline_line_circle() -> dict:
-    """The offline run of the paper's first path, PI + CCC, seed 0 (``offline_experiment``)."""
-    return experiment.score(experiment.run("line_circle", "pi+ccc", RATE, seed=0))
+def offline_line_circle(cli) -> dict:
+    """``python -m ccc_tools.offline_experiment --json``: the paper's first path, PI + CCC."""
+    output = cli.run("python -m ccc_tools.offline_experiment --json")
+    rows = json.loads(output[output.index("["):])
+    return next(r for r in rows if (r["preset"], r["controller"]) == ("line_circle", "pi+ccc"))
 
 
-def assert_scores_offline(output: str, label: str) -> None:
+def assert_scores_offline(cli, output: str, label: str) -> None:
     """``ccc_report``'s row equals the offline run to 0.01 nm (the table rounds to 0.01)."""
-    offline = offline_line_circle()
+    offline = offline_line_circle(cli)
     measured = report_row(output, label)
     expected = (offline["max_contour_error_nm"], offline["rms_contour_error_nm"])
     for got, want in zip(measured, expected):
@@ -199,7 +201,7 @@ def test_lockstep_launch_records_a_bag_ccc_report_scores_as_the_offline_run(cli,
     assert (cli.workspace.ccc_ws / "run1" / "metadata.yaml").is_file(), launch.text()
     output = cli.run(readme("ros2 run ccc_tools ccc_report run1 --out report/"))
     assert (cli.workspace.ccc_ws / "report" / "report.md").is_file(), output
-    assert_scores_offline(output, "line_circle")
+    assert_scores_offline(cli, output, "line_circle")
 
 
 def test_lockstep_launch_tracks_sample_for_sample_as_the_offline_run(cli, graph):
@@ -279,7 +281,7 @@ def test_two_suites_side_by_side_each_track_their_own_path(cli, graph):
     rows = [line for line in output.splitlines() if line.startswith("line_circle")]
     assert len(rows) == 2, output
     for row in rows:
-        assert_scores_offline(row, "line_circle")
+        assert_scores_offline(cli, row, "line_circle")
 
 
 def test_composed_launch_keeps_names_and_parameters(cli):
@@ -344,7 +346,7 @@ def test_ccc_container_by_hand_records_a_bag_that_scores_as_the_offline_run(cli,
     assert run.interrupt(group=True) == 0, run.text()
     assert "Traceback" not in run.text() and "FATAL" not in run.text(), run.text()
     output = cli.run("ros2 run ccc_tools ccc_report run2 --out report2/")
-    assert_scores_offline(output, "line_circle")
+    assert_scores_offline(cli, output, "line_circle")
 
 
 #: every shipped parameter file and the node that takes it
@@ -447,6 +449,10 @@ def test_every_console_script_the_readme_names_runs_with_ros2_run(cli):
         assert f"`{script}`" in readme_text, script
         output = cli.run(f"ros2 run {package} {script} --help")
         assert "usage:" in output, f"ros2 run {package} {script} --help:\n{output}"
+    recorder = cli.start("ros2 run ccc_tools bag_recorder --ros-args -p output:=recorded")
+    recorder.wait_for(r"recording to ")
+    assert recorder.interrupt(group=True) == 0, recorder.text()
+    assert (cli.workspace.ccc_ws / "recorded" / "metadata.yaml").is_file(), recorder.text()
     listed = cli.run("ros2 pkg executables")
     for package, script in (*CONSOLE_SCRIPTS, ("ccc_tools", "bag_recorder")):
         assert f"{package} {script}" in listed, listed
@@ -544,3 +550,12 @@ def test_the_real_stage_lines_on_the_fake_card(cli, graph):
     assert released_output(driver.text()) == [SAFE_OUTPUT], driver.text()
     assert driver.interrupt(group=True) == 0, driver.text()
     assert "Traceback" not in driver.text(), driver.text()
+
+
+def test_without_a_ros2_cli_the_tests_skip_saying_how_to_get_it(monkeypatch, tmp_path):
+    from ccc_bringup import cli_testing
+
+    monkeypatch.setattr(cli_testing.sys, "prefix", str(tmp_path))  # a venv without bin/ros2
+    monkeypatch.setattr(cli_testing, "JAZZY_SETUP", tmp_path / "opt_ros_jazzy_setup.bash")
+    assert cli_testing.ros_setup() is None
+    assert "../shared/ros2cli/install.sh .venv" in cli_testing.NO_CLI
