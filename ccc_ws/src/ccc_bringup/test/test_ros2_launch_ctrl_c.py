@@ -22,7 +22,7 @@ RUNS = 20
 LAUNCH = "ros2 launch ccc_bringup ccc_suite.launch.py"
 NODES = ("trajectory_publisher", "ccc_controller", "stage_driver")
 SAFE_OUTPUT = (0.0, 0.0)  # V: safe_value_x/_y of config/stage_driver.yaml
-PHASES = 5  # Ctrl-C 0, 0.2, ... 0.8 s after the suite is up
+PHASES = 5  # Ctrl-C 0, 0.1, ... 0.4 s after the suite is up
 CONFIGURATIONS = {
     "": NODES,
     "lockstep:=true": NODES,
@@ -44,7 +44,7 @@ def test_ctrl_c_of_ros2_launch_ends_every_node_cleanly_20_times_in_a_row(cli, tm
         launch.wait_for(r"trajectory_publisher\]: published path ")
         if "record" in arguments:
             launch.wait_for(r"bag_recorder\]: subscribed .*/stage/position ")
-        time.sleep(0.2 * (run % PHASES))
+        time.sleep(0.1 * (run % PHASES))
         code = launch.interrupt()
         output = launch.text()
         found = launch_problems(output, CONFIGURATIONS[arguments])
