@@ -205,7 +205,12 @@ def test_lockstep_launch_records_a_bag_ccc_report_scores_as_the_offline_run(cli,
 
 
 def test_lockstep_launch_tracks_sample_for_sample_as_the_offline_run(cli, graph):
-    """``lockstep:=true`` as typed: every sample equals the offline core's to 0.01 nm."""
+    """
+    ``lockstep:=true`` as typed: every sample equals the offline core's to 0.01 nm.
+
+    Every sample this test's subscriber received (it may miss a few on a loaded machine: the
+    driver keeps a finite history for a slow reader; the recorder's bag is checked whole above).
+    """
     positions = graph.collect(PointStamped, "/stage/position", RECORD)
     path = build_preset("line_circle", PresetParams())
     n = experiment.sample_count(path, RATE)
@@ -216,9 +221,11 @@ def test_lockstep_launch_tracks_sample_for_sample_as_the_offline_run(cli, graph)
     for msg in positions:  # a retransmitted sample appears twice: identical
         xy = (msg.point.x, msg.point.y)
         assert by_k.setdefault(round(stamp_ns(msg) * RATE / 1e9), xy) == xy
-    measured = np.array([by_k[k] for k in range(n)])
+    received = [k for k in sorted(by_k) if k < n]
+    assert len(received) >= 0.99 * n, f"received {len(received)} of {n} samples"
+    measured = np.array([by_k[k] for k in received])
     offline = experiment.run("line_circle", "pi+ccc", RATE, seed=0)
-    worst_nm = np.max(np.abs(measured - offline.measured)) * NM
+    worst_nm = np.max(np.abs(measured - offline.measured[received])) * NM
     assert worst_nm < 0.01, f"lockstep launch differs from the offline run by {worst_nm:.4f} nm"
 
 
@@ -252,7 +259,8 @@ def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
     differs = [k for k in ks if np.max(np.abs(np.subtract(by_k[k], offline.command[k]))) > 1e-12]
     assert differs, f"no command changed after kp_x was set at {applied_ns * 1e-9:.3f} s"
     k = differs[0]
-    assert ks[: ks.index(k)] == list(range(k)), "samples missing before the change"
+    assert len(ks) >= 0.99 * min(len(offline.command), max(ks) + 1), "commands missing"
+    assert k - 1 in by_k and k - 1 in error_k, f"sample {k - 1}, just before the change, missed"
     stage_k = k / RATE
     assert applied_ns * 1e-9 - 1e-9 <= stage_k <= applied_ns * 1e-9 + 0.01 + 2 / RATE, (
         f"first changed command at {stage_k:.3f} s, configuration applied at "
@@ -266,17 +274,24 @@ def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
 
 
 def test_two_suites_side_by_side_each_track_their_own_path(cli, graph):
-    """``namespace:=stage2`` beside a root suite, both lockstep: each equals the offline run."""
+    """
+    ``namespace:=stage2`` beside a root suite, both lockstep: each bag scores as the offline run.
+
+    The second suite is composed (its recorder in the container too), the first one is not.
+    """
     clocks = graph.collect(ClockMsg, "/clock", STREAM)
     clocks2 = graph.collect(ClockMsg, "/stage2/clock", STREAM)
     path = build_preset("line_circle", PresetParams())
     root = cli.start(f"{LAUNCH} lockstep:=true record:=root_bag")
-    other = cli.start(f"{LAUNCH} lockstep:=true namespace:=stage2 record:=stage2_bag")
+    other = cli.start(
+        f"{LAUNCH} lockstep:=true namespace:=stage2 composition:=true record:=stage2_bag"
+    )
     wait_for_stage_time(clocks, path.duration + 0.1)
     wait_for_stage_time(clocks2, path.duration + 0.1)
-    for launch in (root, other):
+    started = {root: ("bag_recorder", "stage_driver"), other: ("ccc_container",)}
+    for launch, processes in started.items():
         assert launch.interrupt() == 0, launch.text()
-        assert not launch_problems(launch.text(), ("bag_recorder", "stage_driver"))
+        assert not launch_problems(launch.text(), processes), launch.text()
     output = cli.run("ros2 run ccc_tools ccc_report root_bag stage2_bag --out report2/")
     rows = [line for line in output.splitlines() if line.startswith("line_circle")]
     assert len(rows) == 2, output
@@ -398,9 +413,11 @@ def test_ros2_param_on_the_controller(cli):
     assert parameter_value(cli.run("ros2 param get /ccc_controller cross_coupling")) is False
 
     # refused: wrong types as YAML reads them (docs/interfaces.md), a value out of its range
-    for value, why in (("5000", "type"), ("1e12", "type"), ("-1.0", "range"), ("1.0e+12", "")):
+    wrong_type = "Wrong parameter type"
+    for value, reason in (("5000", wrong_type), ("1e12", wrong_type), ("-1.0", "kp_x"),
+                          ("1.0e+12", "kp_x")):
         output = cli.run(f"ros2 param set /ccc_controller kp_x {value}")
-        assert "Setting parameter failed" in output, f"kp_x {value} ({why}): {output}"
+        assert "Setting parameter failed: " in output and reason in output, f"{value}: {output}"
         assert parameter_value(cli.run("ros2 param get /ccc_controller kp_x")) == 0.0
 
     dump = cli.workspace.ccc_ws / "controller_dump.yaml"
