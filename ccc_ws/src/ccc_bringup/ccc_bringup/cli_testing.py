@@ -267,7 +267,8 @@ class Cli:
         for started in reversed(self.started):
             if started.popen.poll() is None:
                 try:
-                    started.interrupt(group=True, timeout=15.0)
+                    launch = started.line.startswith("ros2 launch")
+                    started.interrupt(group=not launch, timeout=15.0)
                 except AssertionError:
                     started.kill()
         subprocess.run(
