@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import ctypes
+import re
 import signal
 import sys
 import threading
@@ -13,10 +14,13 @@ from typing import Any, Callable, Optional, Protocol, Sequence
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from ccc_common.intra_process import IntraProcessBus
+
+RCLError = rclpy_implementation.RCLError
 
 
 def run(
@@ -48,10 +52,18 @@ def run_nodes(
     are destroyed while the context is still valid (the driver ramps to its safe value, the
     recorder closes its bag), then rclpy shuts down.
     """
-    rclpy.init(
-        args=None if args is None else list(args),
-        signal_handler_options=SignalHandlerOptions.NO,
-    )
+    problem = bad_parameter_override(sys.argv if args is None else args)
+    if problem:  # rcl would log its own line and raise RCLError with a traceback
+        print(f"{name}: {problem}", file=sys.stderr)
+        return 1
+    try:
+        rclpy.init(
+            args=None if args is None else list(args),
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
+    except RCLError as error:  # e.g. -p name:=value where value is not valid YAML
+        print(f"{name}: {_command_line_problem(error)}", file=sys.stderr)
+        return 1
     stop = threading.Event()
     previous = {
         sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
@@ -73,6 +85,53 @@ def run_nodes(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return 0
+
+
+def _override_problem(rule: str) -> str:
+    return (
+        f"cannot parse the parameter override '-p {rule}': its value is not a YAML scalar or "
+        "list (a trailing ':' makes it a mapping); give a complete value, e.g. "
+        "-p daq_grpc_address:=127.0.0.1:50051, or quote it: -p 'name:=\"value\"'"
+    )
+
+
+def bad_parameter_override(argv: Sequence[str]) -> Optional[str]:
+    """
+    One line for the first ``-p name:=value`` of ``--ros-args`` whose value rcl cannot parse.
+
+    rcl reads the value as YAML and takes scalars and lists only; anything else (a mapping such
+    as ``127.0.0.1:``, broken YAML) makes rclpy.init log a line of its own and raise.
+    """
+    import yaml
+
+    inside = False
+    for index, arg in enumerate(argv):
+        if arg == "--ros-args":
+            inside = True
+        elif arg == "--":
+            inside = False
+        elif inside and arg in ("-p", "--param") and index + 1 < len(argv):
+            rule = argv[index + 1]
+            _, separator, value = rule.partition(":=")
+            if not separator:
+                continue  # rcl says what is wrong with a rule without :=
+            try:
+                parsed = yaml.safe_load(value)
+            except yaml.YAMLError:
+                return _override_problem(rule)
+            if isinstance(parsed, dict):
+                return _override_problem(rule)
+    return None
+
+
+def _command_line_problem(error: BaseException) -> str:
+    """One line for an RCLError of rclpy.init."""
+    text = str(error)
+    rule = re.search(r"Couldn't parse parameter override rule: '-p ([^']*)'", text)
+    if rule:
+        return _override_problem(rule.group(1))
+    first = next((line.strip() for line in text.splitlines() if line.strip()), text)
+    return f"cannot start ROS 2 with these arguments: {first}"
 
 
 def spin_events(node: Node) -> None:

@@ -55,6 +55,15 @@ class StageBackend(Protocol):
         """Amplifier input (x, y) in V, held until the next write."""
         ...
 
+    def pipeline_calls(self, enabled: bool) -> bool:
+        """Keep a period's calls in flight together where the transport allows; True if so."""
+        ...
+
+    @property
+    def acknowledged_output(self) -> Optional[NDArray[np.float64]]:
+        """The last amplifier input (V) the device confirmed writing; None before any."""
+        ...
+
     def true_position(self) -> Optional[NDArray[np.float64]]:
         """The noise-free position (m) where the backend knows it (simulation), else None."""
         ...

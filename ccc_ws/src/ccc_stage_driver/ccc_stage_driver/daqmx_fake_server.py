@@ -14,8 +14,10 @@ rig: AO ``ao0``/``ao1`` drive the x/y amplifier inputs, i.e. the stage model's i
 (default 0.2 V/um = 2e5 V/m, offset 0) of the stage model's measured position (m). The stage
 model's DAC and ADC (16 bit, +/-10 V, ``ccc_sim/config/stage.yaml``) stand for the card's.
 
-Time is virtual, one control period per sample clock, so a run is deterministic and independent
-of the gRPC cost (~0.4 ms per call):
+Two clocks (``clock``, ``--clock``):
+
+``virtual`` (default): one control period per sample clock, so a run is deterministic and
+independent of the gRPC cost (~0.4 ms per call):
 
 * ``StartTask`` on the AI task (hardware-timed single point, rate from ``CfgSampClkTiming``)
   builds a fresh ``PiezoStage`` at that rate with the server's seed.
@@ -28,10 +30,30 @@ of the gRPC cost (~0.4 ms per call):
 * ``ReadAnalogF64`` returns the sample of the current edge; reading it a second time waits for the
   next edge first (hardware-timed single point reads take the next sample).
 
+``wall``: the sample clock runs on this machine's monotonic clock at the AI task's rate from its
+start (edge n at ``t_start + n / rate``), as a card's does, whoever waits:
+
+* the stage advances one period per edge with the AO value held over it, and the AI converts at
+  every edge; a sample nobody read before the next edge is lost (HWTSP has no buffer);
+* ``WaitForNextSampleClock`` returns at the next edge after the previous wait. When edges passed
+  since then, the loop was late: the wait returns at once and reports them, as DAQmx does, with
+  -209802 (one or two missed, -209803 three or more), or, with the task's real-time property
+  "convert late errors to warnings" set (``SetRealTimeAttributeBool``, attribute 8942), with
+  ``is_late`` and the warning +209802;
+* an AO write is latched at the next edge after it arrives (the last write before an edge wins);
+* ``ReadAnalogF64`` returns the latest edge's sample if it was not read yet, else waits for the
+  next edge.
+
+Every call can be given a transport latency (``call_latency_s`` + uniform jitter of
+``call_jitter_s`` either side, ``--call-latency 0.7ms --call-jitter 0.2ms``): half of it before
+the call reaches the card, half before the answer leaves, as on a network.
+
 Fault injection, in-process (:meth:`FakeDaqServer.inject`, :meth:`FakeDaqServer.inject_late`) or
-from the command line (``--fail-after N --error CODE``, ``--late-after N``): a DAQmx error goes
-out as the NI server sends it, trailing metadata ``ni-error: <code>`` (the library raises
-``nidaqmx.errors.DaqError`` with that code). Every AO write is recorded
+from the command line (``--fail-after N --error CODE``, ``--late-after N``). A DAQmx error goes
+out as ni/grpc-device sends it (``ApiErrorAndDescriptionToStatus``): gRPC status UNKNOWN, the
+details DAQmx's extended error info (the text, then ``Task Name:`` and ``Status Code:`` lines),
+and the code in the trailing metadata ``ni-error: <code>``; nidaqmx's gRPC interpreter raises
+``nidaqmx.errors.DaqError`` with that code and those details. Every AO write is recorded
 (:attr:`FakeDaqServer.ao_writes`, ``--record-writes PATH``: one JSON line per write).
 
 Run as a process (prints its bound address ``host:port`` as the first line, then serves until
@@ -48,11 +70,14 @@ import argparse
 from concurrent import futures
 import dataclasses
 import json
+import os
 from pathlib import Path
+import random
 import re
 import signal
 import sys
 import threading
+import time
 from typing import Any, Callable, IO, Optional, Sequence
 
 import grpc
@@ -73,6 +98,13 @@ ERROR_INVALID_ATTRIBUTE_VALUE = DAQmxErrors.INVALID_ATTRIBUTE_VALUE.value
 ERROR_VOLTAGE_OUTSIDE_RANGE = DAQmxErrors.SUPPLIED_VOLTAGE_DATA_OUTSIDE_SPECIFIED_RANGE.value
 ERROR_WRITE_NOT_RUNNING = DAQmxErrors.CANNOT_WRITE_WHEN_AUTO_START_FALSE_AND_TASK_NOT_RUNNING.value
 ERROR_MISSED_SAMPLE_CLOCK = DAQmxErrors.WAIT_FOR_NEXT_SAMP_CLK_DETECTED_MISSED_SAMP_CLK.value
+ERROR_MISSED_3_SAMPLE_CLOCKS = (
+    DAQmxErrors.WAIT_FOR_NEXT_SAMP_CLK_DETECTED_3_OR_MORE_SAMP_CLKS.value
+)
+#: The warning (positive) a late wait returns with late errors converted to warnings.
+WARNING_MISSED_SAMPLE_CLOCK = -ERROR_MISSED_SAMPLE_CLOCK
+#: DAQmx_RealTime_ConvLateErrorsToWarnings (RealTimeBoolAttribute 8942).
+CONV_LATE_ERRORS_TO_WARNINGS = 0x22EE
 ERROR_WAIT_NOT_SUPPORTED = DAQmxErrors.WAIT_FOR_NEXT_SAMP_CLK_NOT_SUPPORTED.value
 ERROR_ROUTE_NOT_SUPPORTED = DAQmxErrors.ROUTE_NOT_SUPPORTED_BY_HW.value
 ERROR_TASK_NOT_RUNNING = (
@@ -90,6 +122,8 @@ ERROR_TEXT = {
     ERROR_WRITE_NOT_RUNNING: "Cannot write when auto start is false and the task is not running.",
     ERROR_MISSED_SAMPLE_CLOCK: "Wait For Next Sample Clock detected one or more missed sample "
     "clocks since the last call.",
+    ERROR_MISSED_3_SAMPLE_CLOCKS: "Wait For Next Sample Clock detected three or more missed "
+    "sample clocks since the last call.",
     ERROR_WAIT_NOT_SUPPORTED: "Wait For Next Sample Clock is not supported for this task.",
     ERROR_ROUTE_NOT_SUPPORTED: "The requested sample clock source cannot be routed to this task.",
     ERROR_TASK_NOT_RUNNING: "The task is not running.",
@@ -106,6 +140,9 @@ DEVICE_RANGE_V = 10.0
 _CHANNEL = re.compile(r"^/?(?P<device>[^/]+)/(?P<kind>ai|ao)(?P<first>\d+)(?::(?P<last>\d+))?$")
 
 
+CLOCKS = ("virtual", "wall")
+
+
 class DaqmxFault(Exception):
     """A DAQmx error a call answers with (code, message)."""
 
@@ -113,6 +150,11 @@ class DaqmxFault(Exception):
         self.code = code
         self.message = message or ERROR_TEXT.get(code, f"fake NI-DAQmx error {code}")
         super().__init__(self.message)
+
+    def extended_info(self, task: str = "") -> str:
+        """The text DAQmxGetExtendedErrorInfo gives: message, task name, status code."""
+        where = f"\nTask Name: {task}\n" if task else ""
+        return f"{self.message}\n{where}\nStatus Code: {self.code}"
 
 
 @dataclasses.dataclass
@@ -132,6 +174,7 @@ class _Task:
     rate: float = 0.0
     source: str = ""
     running: bool = False
+    late_as_warnings: bool = False  # DAQmx_RealTime_ConvLateErrorsToWarnings
 
 
 @dataclasses.dataclass
@@ -143,6 +186,7 @@ class _Injection:
     late: bool = False
     missed: int = 1
     as_error: bool = True
+    kill: bool = False  # the server process dies in this call (SIGKILL)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,7 +216,17 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
         ai_channels: Sequence[str] = ("ai0", "ai1"),
         ao_channels: Sequence[str] = ("ao0", "ao1"),
         record_writes: Optional[IO[str]] = None,
+        clock: str = "virtual",
+        call_latency_s: float = 0.0,
+        call_jitter_s: float = 0.0,
     ) -> None:
+        if clock not in CLOCKS:
+            raise ValueError(f"clock {clock!r}: one of {', '.join(CLOCKS)}")
+        if not (0.0 <= call_jitter_s <= call_latency_s <= 1.0):
+            raise ValueError(
+                f"call latency {call_latency_s} s, jitter {call_jitter_s} s: need "
+                "0 <= jitter <= latency <= 1 s"
+            )
         path = Path(model_file) if model_file else default_stage_yaml()
         self.params = StageParams.from_yaml(path)
         self.seed = seed
@@ -197,6 +251,18 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
         self.ao_writes: list[AoWrite] = []
         self.late_sample_clocks = 0
         self.calls: dict[str, int] = {}
+        #: "virtual": one edge per wait; "wall": edges on the monotonic clock (module docstring).
+        self.clock = clock
+        self.call_latency_s = float(call_latency_s)
+        self.call_jitter_s = float(call_jitter_s)
+        self._jitter = random.Random(seed)
+        self._clock_changed = threading.Condition(self._lock)
+        self._start_ns = 0  # wall clock: monotonic time of the AI start (edge n at + n periods)
+        self._period_ns = 0.0
+        self._waited = 0  # wall clock: the edge the previous wait returned at
+        self._read_edge = 0  # wall clock: the edge whose sample was read last
+        self._current_task = ""  # the task of the call being served (for error details)
+        self._arrived_ns = 0  # when the call being served reached the server (monotonic)
 
     # ---------------------------------------------------------------- control API (tests)
 
@@ -235,6 +301,16 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
                 )
             )
 
+    def inject_kill(self, after_samples: int = 0, call: str = "WriteAnalogF64") -> None:
+        """
+        Kill this process (SIGKILL) inside ``call`` once ``after_samples`` clocks have passed.
+
+        The client sees the server die in the middle of that call (UNAVAILABLE), as when the
+        DAQ machine loses power or its server crashes. For ``--kill-after`` in a server process.
+        """
+        with self._lock:
+            self._injections.append(_Injection(after_samples, call, kill=True))
+
     @property
     def last_ao_values(self) -> Optional[np.ndarray]:
         """The (x, y) values of the last AO write (V), None before any."""
@@ -256,23 +332,49 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
         name: str,
         context: grpc.ServicerContext,
         build: Callable[[], Any],
-        task: str = "",
     ) -> Any:
-        """Run one call under the lock; a DaqmxFault becomes the NI server's error reply."""
-        with self._lock:
-            self.calls[name] = self.calls.get(name, 0) + 1
-            try:
-                self._fire(name)
-                return build()
-            except DaqmxFault as fault:
-                context.set_trailing_metadata((("ni-error", str(fault.code)),))
-                context.abort(grpc.StatusCode.UNKNOWN, fault.message)
+        """
+        Run one call under the lock; a DaqmxFault becomes the NI server's error reply.
+
+        With a call latency, half of it passes before the call, half after (the network's
+        two ways).
+        """
+        self._transit()
+        arrived_ns = time.monotonic_ns()
+        try:
+            with self._lock:
+                self.calls[name] = self.calls.get(name, 0) + 1
+                self._current_task = ""
+                # on the wall clock a call is on time by when it reached the card, not by when
+                # its thread got the lock (the calls of a period arrive together)
+                self._arrived_ns = arrived_ns
+                try:
+                    self._fire(name)
+                    return build()
+                except DaqmxFault as fault:
+                    # ni/grpc-device's ApiErrorAndDescriptionToStatus
+                    context.set_trailing_metadata((("ni-error", str(fault.code)),))
+                    context.abort(
+                        grpc.StatusCode.UNKNOWN, fault.extended_info(self._current_task)
+                    )
+        finally:
+            self._transit()
+
+    def _transit(self) -> None:
+        """One way of a call's latency: (latency +/- jitter) / 2."""
+        if self.call_latency_s > 0.0:
+            jitter = self._jitter.uniform(-self.call_jitter_s, self.call_jitter_s)
+            time.sleep(max(0.0, self.call_latency_s + jitter) / 2.0)
 
     def _fire(self, name: str) -> None:
         for injection in list(self._injections):
             if injection.late or injection.call not in (name, "any"):
                 continue
             if self.samples >= injection.after_samples:
+                if injection.kill:
+                    if self._record is not None:
+                        self._record.flush()
+                    os.kill(os.getpid(), signal.SIGKILL)
                 if injection.times == 1:
                     self._injections.remove(injection)
                 elif injection.times > 1:
@@ -280,6 +382,7 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
                 raise DaqmxFault(injection.error_code)
 
     def _task(self, session: Any) -> _Task:
+        self._current_task = session.name
         task = self._tasks.get(session.name)
         if task is None:
             raise DaqmxFault(ERROR_INVALID_TASK)
@@ -363,6 +466,72 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
         )
         self._unread = True
 
+    # ---------------------------------------------------------------- the wall clock
+
+    def _edge_time_ns(self, edge: int) -> int:
+        return self._start_ns + round(edge * self._period_ns)
+
+    def _edges_until(self, now_ns: int) -> int:
+        """Edges the running AI task's clock has made by ``now_ns`` (wall clock)."""
+        if self._period_ns <= 0.0 or self._ai_task() is None:
+            return self.samples  # no clock running: no new edges
+        return max(0, int((now_ns - self._start_ns) // self._period_ns))
+
+    def _catch_up(self, until_ns: Optional[int] = None) -> None:
+        """
+        Wall clock: take every edge that passed by ``until_ns`` (default now).
+
+        Each edge steps the stage over the period before it, latches the AO and converts the AI.
+        """
+        if self.clock != "wall" or self.stage is None or self._ai_task() is None:
+            return
+        due = self._edges_until(time.monotonic_ns() if until_ns is None else until_ns)
+        while self.samples < due:
+            self._edge()
+            self._convert()
+
+    def _sleep_to_edge(self, edge: int) -> None:
+        """Wall clock: block (the lock released) until edge ``edge`` has happened."""
+        while True:
+            remaining_ns = self._edge_time_ns(edge) - time.monotonic_ns()
+            if remaining_ns <= 0:
+                break
+            self._clock_changed.wait(remaining_ns / 1e9)
+            if self._ai_task() is None:
+                raise DaqmxFault(ERROR_TASK_NOT_RUNNING)
+        self._catch_up()
+
+    def _wall_wait(self, task: _Task) -> Any:
+        """
+        Wall clock Wait For Next Sample Clock: the next edge, or at once when the loop was late.
+
+        Late: an edge passed since the previous wait returned (nobody waited for it). DAQmx then
+        reports the missed edges, -209802 (-209803 for three or more), or with late errors
+        converted to warnings the warning +209802 and ``is_late``.
+        """
+        self._catch_up()
+        for injection in self._injections:  # an injected late wait: the clock ran on
+            if injection.late and self.samples >= injection.after_samples:
+                self._injections.remove(injection)
+                self._start_ns -= round(injection.missed * self._period_ns)
+                self._catch_up()
+                break
+        passed = self._edges_until(self._arrived_ns)
+        missed = passed - self._waited
+        if missed <= 0:
+            self._sleep_to_edge(self._waited + 1)
+            self._waited += 1
+            return nidaqmx_pb2.WaitForNextSampleClockResponse(is_late=False)
+        self._waited = passed
+        self.late_sample_clocks += 1
+        if task.late_as_warnings:
+            return nidaqmx_pb2.WaitForNextSampleClockResponse(
+                status=WARNING_MISSED_SAMPLE_CLOCK, is_late=True
+            )
+        raise DaqmxFault(
+            ERROR_MISSED_3_SAMPLE_CLOCKS if missed >= 3 else ERROR_MISSED_SAMPLE_CLOCK
+        )
+
     def _record_write(self, task: _Task, values: Sequence[float]) -> None:
         write = AoWrite(
             self.samples,
@@ -390,16 +559,21 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
                 )
         if task.timed and not task.running:
             raise DaqmxFault(ERROR_WRITE_NOT_RUNNING)
+        self._catch_up(self._arrived_ns)  # the edges before it arrived went out without it
         output = self.held.copy()
         for channel, value in zip(task.channels, values):
             axis = self.ao_axis.get(channel.physical)
             if axis is not None:
                 output[axis] = value
         self._record_write(task, values)
-        if task.timed:
-            self._pending = output  # latched at the next sample clock edge
-        else:
+        if not task.timed:
             self.held = output  # on demand: the DAC updates now
+        elif self.clock == "wall" and self.samples > self._edges_until(self._arrived_ns):
+            # the first edge after its arrival was taken while this call waited for the lock:
+            # it latched this value (the stage steps over that period at the next edge)
+            self.held = output
+        else:
+            self._pending = output  # latched at the next sample clock edge
 
     # ---------------------------------------------------------------- the service
 
@@ -515,6 +689,9 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
                 self.stage = PiezoStage(self.params, task.rate, batch=1, seed=self.seed)
                 self.samples = 0
                 self._unread = False
+                self._start_ns = time.monotonic_ns()
+                self._period_ns = 1e9 / task.rate
+                self._waited = self._read_edge = 0
             task.running = True
             return nidaqmx_pb2.StartTaskResponse()
 
@@ -523,9 +700,11 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
     def StopTask(self, request, context):  # noqa: N802
         def build() -> Any:
             task = self._task(request.task)
+            self._catch_up()  # the edges up to now happened
             task.running = False
             if task.kind == "ao" and task.timed:
                 self._pending = None
+            self._clock_changed.notify_all()
             return nidaqmx_pb2.StopTaskResponse()
 
         return self._serve("StopTask", context, build)
@@ -536,6 +715,7 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
             if task.kind == "ao" and task.timed:
                 self._pending = None
             del self._tasks[task.name]
+            self._clock_changed.notify_all()
             return nidaqmx_pb2.ClearTaskResponse()
 
         return self._serve("ClearTask", context, build)
@@ -547,6 +727,8 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
                 raise DaqmxFault(ERROR_WAIT_NOT_SUPPORTED)
             if not task.running:
                 raise DaqmxFault(ERROR_TASK_NOT_RUNNING)
+            if self.clock == "wall":
+                return self._wall_wait(task)
             late = None
             for injection in self._injections:
                 if injection.late and self.samples >= injection.after_samples:
@@ -573,7 +755,12 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
             raise DaqmxFault(ERROR_INVALID_ATTRIBUTE_VALUE, "not an AI task")
         if not task.running:
             raise DaqmxFault(ERROR_TASK_NOT_RUNNING)
-        if not self._unread:  # hardware-timed single point: a read takes the next sample
+        if self.clock == "wall":
+            self._catch_up()
+            if self._edges_until(self._arrived_ns) <= self._read_edge:  # read: the next one's
+                self._sleep_to_edge(self._read_edge + 1)
+            self._read_edge = self.samples
+        elif not self._unread:  # hardware-timed single point: a read takes the next sample
             self._edge()
             self._convert()
         self._unread = False
@@ -612,6 +799,20 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
 
         return self._serve("WriteAnalogScalarF64", context, build)
 
+    def SetRealTimeAttributeBool(self, request, context):  # noqa: N802
+        def build() -> Any:
+            task = self._task(request.task)
+            if _raw(request, "attribute_enum") != CONV_LATE_ERRORS_TO_WARNINGS:
+                raise DaqmxFault(
+                    ERROR_INVALID_ATTRIBUTE_VALUE,
+                    "this fake device has one real-time property: convert late errors to "
+                    "warnings (8942)",
+                )
+            task.late_as_warnings = bool(request.value)
+            return nidaqmx_pb2.SetRealTimeAttributeBoolResponse()
+
+        return self._serve("SetRealTimeAttributeBool", context, build)
+
 
 def _raw(request: Any, oneof: str) -> int:
     field = request.WhichOneof(oneof)
@@ -649,6 +850,21 @@ def _names(text: str) -> tuple[str, str]:
     if len(parts) != 2:
         raise argparse.ArgumentTypeError(f"'{text}': give two comma-separated channels (x,y)")
     return parts[0], parts[1]
+
+
+_UNITS_S = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+
+
+def _duration(text: str) -> float:
+    """``0.7ms``, ``700us``, ``0.0007s`` or ``0.0007`` (s) -> seconds."""
+    match = re.fullmatch(r"\s*([0-9.eE+-]+)\s*(s|ms|us)?\s*", text)
+    try:
+        value = float(match.group(1)) * _UNITS_S[match.group(2) or "s"] if match else -1.0
+    except ValueError:
+        value = -1.0
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"'{text}': a duration such as 0.7ms, 700us or 0.0007")
+    return value
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -717,6 +933,39 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         help="the wait after N sample clocks is late (-209802; repeatable)",
     )
     parser.add_argument(
+        "--kill-after",
+        type=int,
+        default=None,
+        metavar="N",
+        help="die (SIGKILL) inside the call --kill-call after N sample clocks",
+    )
+    parser.add_argument(
+        "--kill-call",
+        default="WriteAnalogF64",
+        help="RPC --kill-after dies in (default WriteAnalogF64)",
+    )
+    parser.add_argument(
+        "--clock",
+        choices=CLOCKS,
+        default="virtual",
+        help="virtual: one period per wait, deterministic (default); wall: the sample clock runs "
+        "on the monotonic clock at the task's rate, as a card's",
+    )
+    parser.add_argument(
+        "--call-latency",
+        type=_duration,
+        default=0.0,
+        metavar="T",
+        help="transport latency added to every call, half each way (e.g. 0.7ms; default 0)",
+    )
+    parser.add_argument(
+        "--call-jitter",
+        type=_duration,
+        default=0.0,
+        metavar="T",
+        help="uniform jitter of the latency, either side (e.g. 0.2ms; default 0)",
+    )
+    parser.add_argument(
         "--record-writes",
         type=Path,
         default=None,
@@ -738,6 +987,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             ai_channels=args.ai_channels,
             ao_channels=args.ao_channels,
             record_writes=record,
+            clock=args.clock,
+            call_latency_s=args.call_latency,
+            call_jitter_s=args.call_jitter,
         )
     except (OSError, ValueError, RuntimeError) as exc:
         print(f"daqmx_fake_server: {exc}", file=sys.stderr)
@@ -746,6 +998,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         servicer.inject(args.error, args.fail_after, args.fail_call, args.fail_times)
     for after in args.late_after:
         servicer.inject_late(after)
+    if args.kill_after is not None:
+        servicer.inject_kill(args.kill_after, args.kill_call)
     print(address, flush=True)
 
     stop = threading.Event()

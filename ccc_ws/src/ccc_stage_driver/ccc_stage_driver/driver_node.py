@@ -76,12 +76,25 @@ from ccc_stage_driver.parameters import (
     validate_guard_parameters,
 )
 from ccc_stage_driver.safety import CommandGuard, float_pair, GuardState, SensorMonitor
+from ccc_stage_driver.timing_budget import (
+    assess,
+    measure_round_trips,
+    TimingBudget,
+    wake_early_ns,
+)
 
 
 #: How often the graph is searched for a second commander or a second driver.
 GRAPH_CHECK_PERIOD_S = 0.2
-#: A hardware-timed backend is waited on from this long before its next sample clock.
+#: A hardware-timed backend is waited on from this long before its next sample clock, unless
+#: the timing budget measured at configure says otherwise (ccc_stage_driver.timing_budget).
 HARDWARE_WAKE_EARLY_NS = 300_000
+#: After a backend error the next tick waits a period, doubled per failure in a row up to this
+#: (s): a card that answers again is back at once, a dead server costs no CPU.
+BACKEND_RETRY_MAX_S = 1.0
+#: Lockstep after a fault: the driver ramps to the safe value on its own clock once no command
+#: came for this long (the controller's watchdog stops commanding a faulted driver).
+LOCKSTEP_FAULT_HOLD_NS = 200_000_000
 #: A ramp to the safe value ends after this many samples whatever (10 V at 1e-3 V/s would not).
 MAX_RAMP_SAMPLES = 20000
 
@@ -171,6 +184,11 @@ class StageDriver(LifecycleNode):
         self._configure_reading: Optional[np.ndarray] = None
         self._opening: Optional[StageBackend] = None  # connected by configure, not yet ours
         self._transition_problem: Optional[str] = None
+        self._budget: Optional[TimingBudget] = None  # measured at configure (hardware-timed)
+        self._wake_early_ns = HARDWARE_WAKE_EARLY_NS
+        self._backend_failures = 0  # backend errors in a row (the retry backs off)
+        self._retry_at_ns: Optional[int] = None
+        self._ramping_alone = False  # lockstep: ramping to safe on the driver's own clock
 
         self.period_ns = NS_PER_S / self.control_rate
         self.k = 0
@@ -252,8 +270,12 @@ class StageDriver(LifecycleNode):
             return
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             raise ValueError(self._configure_problem or "configure failed")
-        if initial_state == "active":
-            self.trigger_activate()
+        if initial_state == "active" and (
+            self.trigger_activate() != TransitionCallbackReturn.SUCCESS
+        ):
+            problem = self._transition_problem or "activate failed"
+            self.trigger_cleanup()  # the card released, the safe value written last
+            raise ValueError(problem)
 
     @_reported
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -266,6 +288,7 @@ class StageDriver(LifecycleNode):
             self._opening = backend
             backend.connect()
             backend.write(self.guard.output)
+            self._budget = self._measure_budget(backend)
             first = backend.sample()
         except (BackendUnavailable, BackendFault, ValueError) as exc:
             opening, self._opening = self._opening, None
@@ -292,11 +315,40 @@ class StageDriver(LifecycleNode):
         self.get_logger().info(
             f"configured: {self.backend_name} backend, sensors read ({first[0]:.4g}, "
             f"{first[1]:.4g}) m, output {self.guard.output.tolist()} V"
+            + (f"; timing: {self._budget.describe()}" if self._budget else "")
         )
         return TransitionCallbackReturn.SUCCESS
 
+    def _measure_budget(self, backend: StageBackend) -> Optional[TimingBudget]:
+        """
+        Time a few dry periods of a hardware-timed backend: what its calls allow.
+
+        Each writes the present (safe) output again, so nothing moves. On a card's clock the
+        backend pipelines its calls where it can, and the wake-up is set from the measurement.
+        """
+        if not backend.hardware_timed:
+            return None
+        output = self.guard.output.copy()
+        trips = measure_round_trips(
+            backend.wait_for_sample_clock,
+            backend.sample,
+            lambda: backend.write(output),
+            self.period_ns / NS_PER_S,
+        )
+        budget = assess(trips, self.control_rate)
+        if budget.wall_clock and backend.pipeline_calls(True):
+            budget = assess(trips, self.control_rate, pipelined=True)
+        self._wake_early_ns = wake_early_ns(budget, HARDWARE_WAKE_EARLY_NS, self.period_ns)
+        return budget
+
     @_reported
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        refusal = self._budget.refusal(self._backend_where()) if self._budget else None
+        if refusal:
+            self._transition_problem = f"activate refused: {refusal}"
+            self.get_logger().error(self._transition_problem)
+            return TransitionCallbackReturn.FAILURE
+        self._backend_failures, self._retry_at_ns = 0, None
         # the realtime schedule and the stamps start now
         self._anchor_k = self._next_k
         self._anchor_mono_ns = time.monotonic_ns() + round(self.period_ns)
@@ -378,15 +430,32 @@ class StageDriver(LifecycleNode):
         except BackendFault as exc:
             self.get_logger().error(f"ramp to the safe value interrupted: {exc}")
 
+    def _backend_where(self) -> str:
+        describe = getattr(self.backend, "where", None)
+        return f"the {self.backend_name} backend" + (f" ({describe})" if describe else "")
+
     def _release(self) -> None:
         backend, self.backend = self.backend, None
         if backend is None:
             return
         problem = backend.close(np.asarray(self.guard.config.safe_value, float))
-        message = (
-            f"released the {self.backend_name} backend, last output "
-            f"{self.guard.config.safe_value} V" + (f" ({problem})" if problem else "")
-        )
+        if problem:
+            # say what is known: the last value the card confirmed, not the guard's wish
+            held = backend.acknowledged_output
+            holds = (
+                f"the card holds the last output it acknowledged, {float_pair(held)} V"
+                if held is not None
+                else "the card's output is unknown"
+            )
+            message = (
+                f"released the {self.backend_name} backend, but the safe value "
+                f"{self.guard.config.safe_value} V could not be written ({problem}): {holds}"
+            )
+        else:
+            message = (
+                f"released the {self.backend_name} backend, last output "
+                f"{self.guard.config.safe_value} V"
+            )
         if self.context.ok():
             self.get_logger().info(message)
         else:  # after SIGINT/SIGTERM the logger can no longer publish to /rosout
@@ -395,6 +464,8 @@ class StageDriver(LifecycleNode):
     # faults -------------------------------------------------------------------------------------
     def _fault(self, reason: str) -> None:
         if self.guard.trip(reason):
+            if self.backend is not None:  # latched: later missed clocks are counted only
+                self.backend.arm_missed_clock_fault(False)
             self.get_logger().error(f"FAULT: {reason}; output ramping to the safe value, latched")
             self._publish_diagnostics()
 
@@ -406,6 +477,8 @@ class StageDriver(LifecycleNode):
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         problem = self.guard.reset()
         self.monitor.reset()
+        if problem is None and self.active and self.backend is not None:
+            self.backend.arm_missed_clock_fault(True)
         response.success = problem is None
         response.message = problem or "fault cleared: following commands from the present output"
         self._publish_diagnostics()
@@ -500,7 +573,9 @@ class StageDriver(LifecycleNode):
                 measured = backend.sample()
         except BackendFault as exc:
             self._fault(f"{self.backend_name} backend: {exc}")
+            self._backend_failed()
             return
+        self._backend_failures, self._retry_at_ns = 0, None
         problem = self.monitor.check(measured, self.guard.output, self.period_ns / NS_PER_S)
         if problem:
             self._fault(problem)
@@ -522,6 +597,15 @@ class StageDriver(LifecycleNode):
             true_position = backend.true_position()
             if true_position is not None:
                 self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
+
+    def _backend_failed(self) -> None:
+        """Real time: the next tick a period away, doubled per failure in a row (no busy loop)."""
+        self._backend_failures += 1
+        delay_ns = min(
+            self.period_ns * 2.0 ** min(self._backend_failures - 1, 30),
+            BACKEND_RETRY_MAX_S * NS_PER_S,
+        )
+        self._retry_at_ns = time.monotonic_ns() + round(delay_ns)
 
     def _matching_sample(self, stamp_ns: int) -> Optional[int]:
         for k in range(self.k, max(self.k - 64, -1), -1):
@@ -561,9 +645,40 @@ class StageDriver(LifecycleNode):
         if k in self._published_at:
             self.latencies.append(time.monotonic() - self._published_at[k])
         if self.mode == "lockstep" and k == self.k and not self.finished and self.backend:
+            self._ramping_alone = False
+            self._lockstep_advance(now_s)
+
+    def _lockstep_advance(self, now_s: float) -> None:
+        """Lockstep: write the guarded output for sample k, then take sample k + 1."""
+        try:
             self.backend.write(self._to_dac(self.guard.update(now_s, 1.0 / self.control_rate)))
-            self.k += 1
-            self._sample_and_publish()
+        except BackendFault as exc:  # latched; the next sample is taken (or retaken) anyway
+            self._fault(f"{self.backend_name} backend: {exc}")
+        self.k += 1
+        self._sample_and_publish()
+
+    def _lockstep_ramp_deadline_ns(self) -> Optional[int]:
+        """
+        Lockstep after a fault: when the next step of the ramp to safe is due (None: not alone).
+
+        The ramp follows the commands while they come (each one, refused, still advances the
+        lockstep); once none came for LOCKSTEP_FAULT_HOLD_NS it goes on at the control rate.
+        """
+        if (
+            self.guard.state is not GuardState.FAULT
+            or self.guard.at_safe_value()
+            or self.answered_k >= self.k
+            or self.k not in self._published_at
+        ):
+            return None
+        hold_ns = self.period_ns if self._ramping_alone else LOCKSTEP_FAULT_HOLD_NS
+        return round(self._published_at[self.k] * NS_PER_S + hold_ns)
+
+    def _lockstep_ramp_step(self) -> None:
+        """One period of the ramp to safe with no command: sample k answered by the driver."""
+        self._ramping_alone = True
+        self.answered_k = self.k
+        self._lockstep_advance(self._stage_time_ns(self.k) / NS_PER_S)
 
     def _lockstep_watch(self) -> None:
         """Start once the subscribers are there, then re-send a sample whose answer is overdue."""
@@ -589,13 +704,27 @@ class StageDriver(LifecycleNode):
 
     # real time ----------------------------------------------------------------------------------
     def next_deadline_ns(self) -> Optional[int]:
-        """Monotonic time the next realtime sample is due (None in lockstep or when finished)."""
-        if self.mode != "realtime" or self.finished or not self.active:
+        """
+        Monotonic time the next tick is due (None: nothing is, or finished).
+
+        Real time: the next sample (a backend error puts it off, :meth:`_backend_failed`).
+        Lockstep: only the ramp to safe after a fault once the commands stopped.
+        """
+        if self.finished or not self.active:
             return None
+        if self.mode != "realtime":
+            return self._lockstep_ramp_deadline_ns()
+        if self._retry_at_ns is not None:
+            return self._retry_at_ns
         if self.backend is not None and self.backend.hardware_timed and self._last_clock_ns:
-            # the card's sample clock paces the loop: wake shortly before its next edge and
-            # wait for it in the backend (the monotonic clock and the card's drift apart)
-            return self._last_clock_ns + round(self.period_ns) - HARDWARE_WAKE_EARLY_NS
+            # the card's sample clock paces the loop: the write goes out as soon as the command
+            # for the last sample is there, at the latest the measured wake-up time before the
+            # next edge, and the backend waits for the edge (the monotonic clock and the card's
+            # drift apart, so the deadline follows the card's last edge)
+            deadline = self._last_clock_ns + round(self.period_ns) - self._wake_early_ns
+            if self.answered_k >= self.k:
+                return min(deadline, time.monotonic_ns())
+            return deadline
         return self._anchor_mono_ns + round((self._next_k - self._anchor_k) * self.period_ns)
 
     def on_deadline(self, now_ns: int) -> None:
@@ -609,6 +738,9 @@ class StageDriver(LifecycleNode):
         """
         deadline = self.next_deadline_ns()
         if deadline is None:
+            return
+        if self.mode != "realtime":
+            self._lockstep_ramp_step()
             return
         lateness = now_ns - deadline
         if lateness > self.max_catch_up_ns:

@@ -23,6 +23,13 @@ handle (local driver), or the gRPC call ``WaitForNextSampleClock`` through the t
 gRPC Device Server). test_nidaqmx_backend.py checks the gRPC path against the real library and
 the C path against a stand-in for the C library.
 
+Over gRPC every call is a network round trip (~1-2 ms here), three per period. On a card's clock
+(:meth:`NidaqmxBackend.pipeline_calls`, chosen by the driver from its timing budget,
+:mod:`ccc_stage_driver.timing_budget`) the backend keeps the period's write, wait and read in
+flight together as gRPC futures: the write only has to reach the card before the edge, the wait
+returns at the edge, and the read (HWTSP: the sample of the next edge) is answered right after
+it. A period then costs one round trip instead of three.
+
 ROS-free.
 """
 
@@ -355,6 +362,18 @@ class NidaqmxBackend:
         self._closed = False
         self._late_is_fault = False
         self._forgive_late = False
+        self._pipelined = False
+        self._write_request: Any = None  # gRPC: the AO write and the AI read, built once
+        self._read_request: Any = None
+        self._write_future: Any = None  # pipelined: the calls in flight
+        self._read_future: Any = None
+        self._in_flight = np.zeros(2)
+        self._acknowledged: Optional[NDArray[np.float64]] = None
+
+    @property
+    def acknowledged_output(self) -> Optional[NDArray[np.float64]]:
+        """The last amplifier command (V) a write of which DAQmx confirmed; None before any."""
+        return None if self._acknowledged is None else self._acknowledged.copy()
 
     # ------------------------------------------------------------------ description
 
@@ -498,6 +517,7 @@ class NidaqmxBackend:
         self._writer.auto_start = False
         self._reader = nidaqmx.stream_readers.AnalogMultiChannelReader(self._ai.in_stream)
         self._reader.verify_array_shape = False
+        self._acknowledged = self._command.copy()
         self._ao.start()
         self._writer.write_one_sample(self._command, timeout=self.io_timeout_s)  # first edge
         if self._grpc_options is not None:
@@ -505,6 +525,21 @@ class NidaqmxBackend:
 
             self._wait_request = nidaqmx_pb2.WaitForNextSampleClockRequest(
                 task=self._ai._handle, timeout=self.io_timeout_s
+            )
+            group_by_channel = nidaqmx.constants.FillMode.GROUP_BY_CHANNEL.value
+            self._read_request = nidaqmx_pb2.ReadAnalogF64Request(
+                task=self._ai._handle,
+                num_samps_per_chan=1,
+                timeout=self.io_timeout_s,
+                fill_mode_raw=group_by_channel,
+                array_size_in_samps=2,
+            )
+            self._write_request = nidaqmx_pb2.WriteAnalogF64Request(
+                task=self._ao._handle,
+                num_samps_per_chan=1,
+                auto_start=False,
+                timeout=self.io_timeout_s,
+                data_layout_raw=group_by_channel,
             )
         self._ai.start()
         self._running = True
@@ -563,9 +598,7 @@ class NidaqmxBackend:
             response = interpreter._invoke(
                 interpreter._client.WaitForNextSampleClock, self._wait_request
             )
-            if response.status < 0 and response.status not in LATE_ERROR_CODES:
-                interpreter._check_for_error_from_response(response.status)
-            return bool(response.is_late) or -abs(response.status) in LATE_ERROR_CODES
+            return self._wait_answer(response)
         from nidaqmx._lib import c_bool32, lib_importer  # the C API through nidaqmx's handle
 
         function = lib_importer.windll.DAQmxWaitForNextSampleClock
@@ -582,6 +615,63 @@ class NidaqmxBackend:
         if code < 0 and code not in LATE_ERROR_CODES:
             self._ai._interpreter.check_for_error(code)
         return bool(is_late.value) or (code != 0 and -abs(code) in LATE_ERROR_CODES)
+
+    def pipeline_calls(self, enabled: bool) -> bool:
+        """
+        ``enabled``: keep each period's write, wait and read in flight together (gRPC only).
+
+        Only on a card's clock, which runs whoever waits: on an emulator's virtual clock the wait
+        makes the edge, and a write that reached it after the wait would go out an edge late.
+        Returns whether the calls are now pipelined (never with the local driver, whose calls
+        take microseconds).
+        """
+        self._settle()
+        self._pipelined = bool(enabled) and self._write_request is not None and self._running
+        return self._pipelined
+
+    def _answer(self, future: Any) -> Any:
+        """The response of a gRPC future; its error as nidaqmx raises it (DaqError, RpcError)."""
+        import grpc
+
+        try:
+            return future.result()
+        except grpc.RpcError as exc:
+            self._ai._interpreter._handle_rpc_error(exc)
+
+    def _settle(self) -> None:
+        """Forget the pipelined calls in flight (after an error, before close or a new mode)."""
+        for future in (self._write_future, self._read_future):
+            if future is not None:
+                future.cancel()
+        self._write_future = self._read_future = None
+
+    def _settle_write(self) -> None:
+        """The answer of the pipelined write; its DAQmx error raised as a write fault."""
+        future, self._write_future = self._write_future, None
+        if future is None:
+            return
+        try:
+            self._answer(future)
+        except self._nidaqmx.errors.DaqError as exc:
+            if exc.error_code not in LATE_ERROR_CODES:
+                raise self._fault("write of the amplifier outputs", exc) from None
+            self._late_write = True
+            return
+        except Exception as exc:
+            raise self._fault("write of the amplifier outputs", exc) from None
+        self._acknowledged = self._in_flight.copy()
+
+    def _wait_answer(self, response: Any) -> bool:
+        """
+        Late, from a WaitForNextSampleClock response; its error raised.
+
+        ni/grpc-device sends a DAQmx error as gRPC UNKNOWN with the code in ``ni-error``
+        (raised by ``_answer``/``_invoke``); older servers put it in ``status`` of an OK reply,
+        as they do a warning (+209802 with late errors converted to warnings).
+        """
+        if response.status < 0 and response.status not in LATE_ERROR_CODES:
+            self._ai._interpreter._check_for_error_from_response(response.status)
+        return bool(response.is_late) or -abs(response.status) in LATE_ERROR_CODES
 
     def arm_missed_clock_fault(self, armed: bool) -> None:
         """
@@ -605,13 +695,30 @@ class NidaqmxBackend:
         """
         self._require_running()
         try:
-            late = self._wait()
+            if self._pipelined:
+                if self._read_future is not None:  # a read nobody took: its sample is gone
+                    self._read_future.cancel()
+                interpreter = self._ai._interpreter
+                waiting = interpreter._client.WaitForNextSampleClock.future(self._wait_request)
+                # HWTSP: a read of a sample already read takes the next edge's, so it is
+                # answered right after the wait, with no round trip in between
+                self._read_future = interpreter._client.ReadAnalogF64.future(self._read_request)
+                late = self._wait_answer(self._answer(waiting))
+            else:
+                late = self._wait()
         except self._nidaqmx.errors.DaqError as exc:
             if exc.error_code not in LATE_ERROR_CODES:
+                self._settle()
                 raise self._fault("wait for the sample clock", exc) from None
             late = True
         except Exception as exc:
+            self._settle()
             raise self._fault("wait for the sample clock", exc) from None
+        try:
+            self._settle_write()
+        except BackendFault:
+            self._settle()
+            raise
         self.samples += 1
         if self._late_write:
             late, self._late_write = True, False
@@ -630,9 +737,18 @@ class NidaqmxBackend:
     def sample(self) -> NDArray[np.float64]:
         """The AI conversion of this sample clock edge: (x, y) position in m."""
         self._require_running()
+        future, self._read_future = self._read_future, None
         try:
-            self._reader.read_one_sample(self._volts, timeout=self.io_timeout_s)
+            if future is not None:
+                response = self._answer(future)
+                self._ai._interpreter._check_for_error_from_response(
+                    response.status, samps_per_chan_read=response.samps_per_chan_read
+                )
+                self._volts[:] = response.read_array
+            else:
+                self._reader.read_one_sample(self._volts, timeout=self.io_timeout_s)
         except Exception as exc:
+            self._settle()
             raise self._fault("read of the sensor inputs", exc) from None
         return (self._volts - self._offset) / self._scale
 
@@ -643,6 +759,14 @@ class NidaqmxBackend:
             raise ValueError(f"amplifier command must be finite, got {command}")
         self._require_running()
         self._command[:] = command
+        if self._pipelined:  # answered while the wait runs (wait_for_sample_clock settles it)
+            self._settle_write()
+            del self._write_request.write_array[:]
+            self._write_request.write_array.extend(self._command)
+            self._in_flight[:] = self._command
+            client = self._ao._interpreter._client
+            self._write_future = client.WriteAnalogF64.future(self._write_request)
+            return
         try:
             self._writer.write_one_sample(self._command, timeout=self.io_timeout_s)
         except self._nidaqmx.errors.DaqError as exc:
@@ -651,6 +775,7 @@ class NidaqmxBackend:
             self._late_write = True  # written, but it goes out one edge later
         except Exception as exc:
             raise self._fault("write of the amplifier outputs", exc) from None
+        self._acknowledged = self._command.copy()
 
     def true_position(self) -> None:
         """Unknown on hardware."""
@@ -695,11 +820,19 @@ class NidaqmxBackend:
                 unreachable = self._is_unreachable(exc)
 
         self._running = False
+        if self._pipelined:  # a write still in flight may have gone out: take its answer
+            try:
+                self._settle_write()
+            except BackendFault:
+                pass
+        self._settle()
+        self._pipelined = False
         if safe is not None and self._writer is not None and self._ai is not None:
             self._command[:] = safe
 
             def latch() -> None:
                 self._writer.write_one_sample(self._command, timeout=self.io_timeout_s)
+                self._acknowledged = self._command.copy()
                 try:
                     self._wait()
                 except self._nidaqmx.errors.DaqError as exc:
@@ -715,7 +848,7 @@ class NidaqmxBackend:
                 step(f"clear the {name} task", task.close)
         had_tasks = self._ao is not None
         self._ai = self._ao = self._reader = self._writer = None
-        self._wait_request = None
+        self._wait_request = self._read_request = self._write_request = None
         if safe is not None and had_tasks:
             step("write the safe value on demand", lambda: self._static_write(safe))
         if self._channel is not None:
@@ -742,6 +875,7 @@ class NidaqmxBackend:
             )
             writer.verify_array_shape = False
             writer.write_one_sample(np.array(safe, dtype=float), timeout=self.io_timeout_s)
+            self._acknowledged = np.array(safe, dtype=float)
         finally:
             task.close()
 

@@ -61,6 +61,15 @@ class SimBackend:
         """The amplifier input held now (V): what a test of the safe shutdown reads."""
         return self._held.copy()
 
+    @property
+    def acknowledged_output(self) -> NDArray[np.float64]:
+        """In-process, every write takes: the input held now (V)."""
+        return self._held.copy()
+
+    def pipeline_calls(self, enabled: bool) -> bool:
+        """No transport to overlap: never."""
+        return False
+
     def close(self, safe_volts: NDArray[np.float64]) -> Optional[str]:
         self.write(safe_volts)
         return None

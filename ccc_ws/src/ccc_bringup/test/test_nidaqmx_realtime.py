@@ -1,0 +1,195 @@
+# SPDX-License-Identifier: Apache-2.0
+"""
+The nidaqmx backend on a card's clock: real time over gRPC, write failures, a dead server.
+
+The fake NI gRPC Device Server (``ccc_stage_driver.daqmx_fake_server``) runs here on wall time
+(``--clock wall``: the sample clock runs at the configured rate whoever waits, a write is latched
+at the next edge, a late wait reports the missed edges) with a transport latency on every call
+(``--call-latency``), or on virtual time where a run must be deterministic. Checked with counts and
+states, not timings: missed sample clocks, FAULT lines, exit codes, the values the card was left
+at, the driver's CPU while it is latched on a dead server.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus
+import pytest
+
+from ccc_bringup.suite import SUITE
+from ccc_bringup.testing import (
+    DriverResponder,
+    GraphClient,
+    private_ros_env,
+    start_suite,
+    stop_all,
+    wait_until,
+)
+
+pytestmark = pytest.mark.ros
+pytest.importorskip("nidaqmx", reason="nidaqmx (pip install 'nidaqmx[grpc]') is not installed")
+pytest.importorskip("grpc", reason="grpcio (pip install 'nidaqmx[grpc]') is not installed")
+
+DRIVER = [spec for spec in SUITE if spec.executable == "stage_driver"]
+#: Transport latency of every call, as the issue measured NI's server over a network.
+LATENCY = ("--call-latency", "0.7ms", "--call-jitter", "0.2ms")
+
+
+def start_fake_daq(writes: Path, *options: str) -> tuple[subprocess.Popen, str]:
+    server = subprocess.Popen(
+        [sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
+         "--seed", "0", "--record-writes", str(writes), *options],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    address = server.stdout.readline().strip()
+    assert ":" in address, f"the fake server printed {address!r} instead of its address"
+    return server, address
+
+
+def recorded_writes(writes: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in writes.read_text().splitlines() if line.strip()]
+
+
+def rate_overrides(rate: float) -> dict[str, dict[str, Any]]:
+    """The suite at ``rate`` (Hz): driver, controller and reference at the same rate."""
+    return {
+        "ccc_controller": {"control_rate": rate, "tracking_time_constant": 5.0 / rate},
+        "trajectory_publisher": {"sample_rate": rate, "preset": "line_circle"},
+    }
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (s), from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def driver_lines(process: Any) -> list[str]:
+    return [line.rstrip("\n") for line in process.output]
+
+
+# ----------------------------------------------------------------------------- a dead server
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize(
+    "call", ["WriteAnalogF64", "WaitForNextSampleClock", "ReadAnalogF64"],
+    ids=["write", "wait", "read"],
+)
+def test_the_server_killed_in_a_call_is_one_fault_line_no_busy_loop_and_a_clean_exit(
+    tmp_path, mode, call
+):
+    """
+    ERROR at once, one FAULT line, no traceback; latched, the driver idles; Ctrl-C exits 0.
+
+    The release line says what is known: the safe value could not be written, and the card
+    holds the last output it acknowledged (the last write the server took).
+    """
+    writes = tmp_path / "ao.jsonl"
+    server, address = start_fake_daq(writes, "--kill-after", "300", "--kill-call", call)
+    env = private_ros_env()
+    client = GraphClient(env)
+    responder = DriverResponder(client)
+    responder.command = (2.0, 1.5)
+    processes = start_suite(
+        env=env,
+        echo=False,
+        lockstep=mode == "lockstep",
+        specs=DRIVER,
+        overrides={"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address,
+                                    "wait_for_subscribers": 1}},
+    )
+    driver = processes[0].popen
+    try:
+        latched = responder.wait_for(lambda d: d.get("state") == "fault", 60.0, "the fault")
+        assert server.wait(10) == -signal.SIGKILL  # it died in the call, as asked
+        assert latched["level"] == DiagnosticStatus.ERROR and "nidaqmx backend" in latched["fault"]
+        assert "\n" not in latched["fault"]
+        assert driver.poll() is None, "the driver must stay up"
+        # no busy loop: latched on a dead server the driver takes a few percent of a core
+        time.sleep(1.0)  # the retries back off to one a second
+        before, started = cpu_seconds(driver.pid), time.monotonic()
+        time.sleep(3.0)
+        share = (cpu_seconds(driver.pid) - before) / (time.monotonic() - started)
+        status = responder.latest()
+        assert share < 0.05, f"the latched driver took {share:.0%} of a core"
+        assert int(status["skipped_ticks"]) < 100, status
+        driver.send_signal(signal.SIGINT)
+        assert driver.wait(30) == 0
+    finally:
+        stop_all(processes)
+        client.close()
+        if server.poll() is None:
+            server.kill()
+    lines = driver_lines(processes[0])
+    text = "\n".join(lines)
+    assert "Traceback" not in text and "FATAL" not in text, text
+    assert sum("FAULT:" in line for line in lines) == 1, text
+    acknowledged = recorded_writes(writes)[-1]["values"]  # the last write the card took
+    released = [line for line in lines if "released the nidaqmx backend" in line]
+    assert released and "could not be written" in released[0], text
+    held = f"({acknowledged[0]}, {acknowledged[1]}) V"
+    assert f"acknowledged, {held}" in released[0], (held, released[0])
+
+
+# ----------------------------------------------------------------------------- a failing write
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_failing_write_is_a_latched_fault_and_the_ramp_to_safe_finishes_on_its_own(
+    tmp_path, mode
+):
+    """
+    One AO write failing with DAQmx -200088: one FAULT line, the driver up, the card ramped to 0 V.
+
+    In lockstep the commands stop after the fault (as the controller's watchdog stops them) and
+    the ramp goes on at the control rate on the driver's own clock, to the safe value.
+    """
+    writes = tmp_path / "ao.jsonl"
+    server, address = start_fake_daq(
+        writes, "--fail-after", "300", "--error", "-200088", "--fail-call", "WriteAnalogF64"
+    )
+    env = private_ros_env()
+    client = GraphClient(env)
+    responder = DriverResponder(client)
+    responder.command = (3.0, 2.0)
+    processes = start_suite(
+        env=env,
+        echo=False,
+        lockstep=mode == "lockstep",
+        specs=DRIVER,
+        overrides={"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address,
+                                    "wait_for_subscribers": 1, "command_timeout": 5.0}},
+    )
+    driver = processes[0].popen
+    try:
+        latched = responder.wait_for(lambda d: d.get("state") == "fault", 60.0, "the fault")
+        responder.answering = False  # a watchdog stops commanding a faulted driver
+        assert "-200088" in latched["fault"] and "write" in latched["fault"]
+        # 3 V at 20 V/s: 150 ms of ramp at 1 kHz, with no command coming in
+        wait_until(
+            lambda: recorded_writes(writes)[-1]["values"] == [0.0, 0.0], 20.0, "0 V on the card"
+        )
+        assert driver.poll() is None
+        driver.send_signal(signal.SIGINT)
+        assert driver.wait(30) == 0
+    finally:
+        stop_all(processes)
+        client.close()
+        server.terminate()
+        server.wait(10)
+    timed = [w["values"] for w in recorded_writes(writes) if w["timed"]]
+    ramp = timed[max(i for i, v in enumerate(timed) if v == [3.0, 2.0]):]
+    assert len(ramp) >= 150 and ramp[-1] == [0.0, 0.0]
+    lines = driver_lines(processes[0])
+    assert sum("FAULT:" in line for line in lines) == 1 and "Traceback" not in "\n".join(lines)
+    assert any("last output (0.0, 0.0) V" in line for line in lines), lines
