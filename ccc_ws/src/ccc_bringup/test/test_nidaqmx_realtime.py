@@ -193,3 +193,102 @@ def test_a_failing_write_is_a_latched_fault_and_the_ramp_to_safe_finishes_on_its
     lines = driver_lines(processes[0])
     assert sum("FAULT:" in line for line in lines) == 1 and "Traceback" not in "\n".join(lines)
     assert any("last output (0.0, 0.0) V" in line for line in lines), lines
+
+
+# ----------------------------------------------------------------------------- real time over gRPC
+
+
+def recorded_run(tmp_path: Path, name: str, address: str, rate: float, lockstep: bool,
+                 seconds: float) -> tuple[dict[str, Any], Any, list[str]]:
+    """The suite at ``rate`` recorded: (the driver's last diagnostics, the report, its lines)."""
+    from ccc_tools import report
+
+    bag = tmp_path / name
+    env = private_ros_env()
+    client = GraphClient(env)
+    responder = DriverResponder(client)
+    responder.answering = False  # only listening: the suite's controller answers
+    overrides = rate_overrides(rate)
+    overrides["stage_driver"] = {
+        "backend": "nidaqmx", "daq_grpc_address": address, "control_rate": rate,
+        "duration": seconds, "wait_for_subscribers": 2,
+    }
+    processes = start_suite(
+        env=env, echo=False, lockstep=lockstep, overrides=overrides, record=str(bag)
+    )
+    try:
+        status = responder.wait_for(
+            lambda d: d.get("message") == "finished" or d.get("state") == "fault",
+            seconds + 90.0,
+            f"{seconds} s of stage time at {rate:g} Hz",
+        )
+    finally:
+        stop_all(processes)
+        client.close()
+    lines = [line for p in processes for line in driver_lines(p)]
+    return status, report.load_run(bag).overall, lines
+
+
+@pytest.mark.parametrize("rate", [100.0, 200.0])
+def test_real_time_over_grpc_on_the_cards_clock_misses_no_edge_and_tracks_as_lockstep(
+    tmp_path, rate
+):
+    """
+    The suite in real time over gRPC, 0.7 ms +/- 0.2 ms per call, 60 s: no missed sample clock.
+
+    The paper's path (line_circle, PI + CCC) is tracked within 20 % of the same suite in
+    lockstep at the same rate (the fake card on virtual time, deterministic).
+    """
+    writes = tmp_path / "ao.jsonl"
+    server, address = start_fake_daq(writes, "--clock", "wall", *LATENCY)
+    try:
+        status, tracked, lines = recorded_run(tmp_path, "realtime", address, rate, False, 60.0)
+    finally:
+        server.terminate()
+        server.wait(10)
+    text = "\n".join(lines)
+    configured = next(line for line in lines if "timing:" in line)
+    print(f"\n{rate:g} Hz: {configured.split('timing: ')[1]}")
+    # the first wait after activation finds the clock ran on while inactive (forgiven)
+    assert int(status["late_sample_clocks"]) <= 1, (status, text)
+    assert status["faults"] == "0" and status["state"] == "ok", (status, text)
+    assert int(status["samples"]) >= 60.0 * rate
+    server, address = start_fake_daq(tmp_path / "lockstep.jsonl")
+    try:
+        _, lockstep, _ = recorded_run(tmp_path, "lockstep", address, rate, True, 12.0)
+    finally:
+        server.terminate()
+        server.wait(10)
+    print(
+        f"{rate:g} Hz contour error, real time: max {tracked.contour_max * 1e9:.2f} nm, RMS "
+        f"{tracked.contour_rms * 1e9:.2f} nm; lockstep: max {lockstep.contour_max * 1e9:.2f}"
+        f" nm, RMS {lockstep.contour_rms * 1e9:.2f} nm; late commands "
+        f"{status['late_commands']} of {status['samples']}"
+    )
+    assert tracked.samples == lockstep.samples  # the whole path, sample by sample
+    assert tracked.contour_max <= 1.2 * lockstep.contour_max
+    assert tracked.contour_rms <= 1.2 * lockstep.contour_rms
+
+
+def test_a_rate_the_transport_cannot_hold_is_refused_at_activate_in_one_line(tmp_path):
+    """1 kHz over gRPC with 0.7 ms a call: refused, with the measured cost and the rate that fits."""
+    server, address = start_fake_daq(tmp_path / "ao.jsonl", "--clock", "wall", *LATENCY)
+    argv = [sys.executable, "-m", "ccc_stage_driver.driver_node", "--ros-args",
+            "-p", "backend:=nidaqmx", "-p", f"daq_grpc_address:={address}",
+            "-p", "control_rate:=1000.0"]
+    try:
+        done = subprocess.run(argv, env=private_ros_env(), capture_output=True, text=True,
+                              timeout=60)
+    finally:
+        server.terminate()
+        server.wait(10)
+    text = done.stdout + done.stderr
+    assert done.returncode == 1 and "Traceback" not in text, text
+    refused = [line for line in text.splitlines() if "activate refused" in line]
+    assert refused, text
+    line = refused[-1]
+    assert "control_rate 1000 Hz cannot be held" in line and "one call" in line, line
+    assert "set control_rate to at most" in line and address in line, line
+    assert "FAULT" not in text  # refused before the first edge, not faulted on the second
+    records = recorded_writes(tmp_path / "ao.jsonl")
+    assert records[-1]["values"] == [0.0, 0.0] and records[-1]["timed"] is False  # released

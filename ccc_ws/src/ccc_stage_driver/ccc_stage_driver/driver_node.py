@@ -567,9 +567,14 @@ class StageDriver(LifecycleNode):
                 measured, self._configure_reading = self._configure_reading, None
             else:
                 if backend.hardware_timed:
+                    self._last_clock_ns = time.monotonic_ns()
                     if backend.wait_for_sample_clock():
                         self.counts["late_sample_clocks"] += 1
-                    self._last_clock_ns = time.monotonic_ns()
+                        # a late wait returns at once, off the edges: the next tick is due at
+                        # once, and its wait finds the next edge
+                        self._last_clock_ns -= round(self.period_ns)
+                    else:
+                        self._last_clock_ns = time.monotonic_ns()
                 measured = backend.sample()
         except BackendFault as exc:
             self._fault(f"{self.backend_name} backend: {exc}")

@@ -586,3 +586,263 @@ def test_a_wrong_device_or_channel_is_unavailable_and_leaves_no_task(
         NidaqmxBackend(settings, RATE, np.zeros(2)).connect()
     assert code in str(caught.value) and one_line(str(caught.value))
     assert servicer.open_tasks() == []
+
+
+# ----------------------------------------------------------------------------- NI's error form
+
+
+def test_errors_come_as_ni_grpc_device_sends_them_and_the_library_parses_them(
+    fake: tuple[str, Any],
+) -> None:
+    """
+    gRPC UNKNOWN, DAQmx's extended error info as details, the code in the ``ni-error`` trailer.
+
+    ni/grpc-device's ApiErrorAndDescriptionToStatus; nidaqmx 1.7's gRPC interpreter
+    (``_handle_rpc_error``) turns it into a DaqError with that code, and the backend's fault says
+    the code and the first line of the text.
+    """
+    import grpc
+    from nidaqmx._stubs import nidaqmx_pb2
+    from nidaqmx.errors import DaqError
+
+    address, servicer = fake
+    stage = backend(address)
+    stage.connect()
+    client = stage._ai._interpreter._client
+    request = nidaqmx_pb2.WaitForNextSampleClockRequest(timeout=1.0)
+    request.task.name = "no such task"
+    with pytest.raises(grpc.RpcError) as caught:
+        client.WaitForNextSampleClock(request)
+    error = caught.value
+    assert error.code() == grpc.StatusCode.UNKNOWN
+    assert dict(error.trailing_metadata()) == {"ni-error": "-200088"}
+    lines = error.details().splitlines()
+    assert lines[0] == "Task specified is invalid or does not exist."
+    assert "Task Name: no such task" in lines and lines[-1] == "Status Code: -200088"
+    with pytest.raises(DaqError) as parsed:
+        stage._ai._interpreter._handle_rpc_error(error)
+    assert parsed.value.error_code == -200088
+    servicer.inject(-200088, after_samples=0)
+    with pytest.raises(BackendFault) as fault:
+        stage.wait_for_sample_clock()
+    message = str(fault.value)
+    assert one_line(message) and "-200088" in message and "Status Code" not in message
+    assert stage.close(np.zeros(2)) is None
+
+
+# ----------------------------------------------------------------------------- the wall clock
+
+SLOW = 20.0  # Hz: 50 ms periods, so a loaded machine keeps up and the late ones are ours
+
+
+@pytest.fixture
+def wall() -> Iterator[tuple[str, Any]]:
+    """An in-process fake server on wall time: (address, servicer)."""
+    server, address, servicer = start_server(seed=0, clock="wall")
+    yield address, servicer
+    server.stop(None)
+
+
+def test_on_the_wall_clock_a_late_wait_reports_the_missed_edges_as_daqmx_does(
+    wall: tuple[str, Any],
+) -> None:
+    import grpc
+    from nidaqmx._stubs import nidaqmx_pb2
+
+    address, servicer = wall
+    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), SLOW, np.zeros(2))
+    stage.connect()
+    client = stage._ai._interpreter._client
+    wait = stage._wait_request
+
+    def missed_code(idle_s: float) -> str:
+        time.sleep(idle_s)
+        with pytest.raises(grpc.RpcError) as caught:
+            client.WaitForNextSampleClock(wait)
+        return dict(caught.value.trailing_metadata())["ni-error"]
+
+    assert client.WaitForNextSampleClock(wait).is_late is False  # held to the next edge
+    assert missed_code(1.2 / SLOW) == "-209802"  # one edge passed while nobody waited
+    assert missed_code(3.2 / SLOW) == "-209803"  # three or more
+    assert client.WaitForNextSampleClock(wait).is_late is False  # caught up: on time again
+    # with DAQmx's real-time "convert late errors to warnings": is_late and +209802
+    client.SetRealTimeAttributeBool(
+        nidaqmx_pb2.SetRealTimeAttributeBoolRequest(
+            task=stage._ai._handle, attribute_raw=0x22EE, value=True
+        )
+    )
+    time.sleep(1.2 / SLOW)
+    response = client.WaitForNextSampleClock(wait)
+    assert response.is_late is True and response.status == 209802
+    time.sleep(1.2 / SLOW)
+    assert stage.wait_for_sample_clock() is True  # the backend reads the warning as late
+    assert stage.late_sample_clocks == 1 and servicer.late_sample_clocks == 4
+    assert stage.close(np.zeros(2)) is None
+
+
+@pytest.mark.parametrize("pipelined", [False, True], ids=["one by one", "pipelined"])
+def test_on_the_wall_clock_a_write_is_latched_at_the_next_edge(
+    wall: tuple[str, Any], pipelined: bool
+) -> None:
+    address, servicer = wall
+    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), SLOW, np.zeros(2))
+    stage.connect()
+    assert stage.pipeline_calls(pipelined) is pipelined
+    stage.wait_for_sample_clock()
+    stage.sample()
+    late = []
+    for k in range(10):
+        edge = servicer.samples
+        stage.write(np.array([0.5 * k, 0.25 * k]))
+        late.append(stage.wait_for_sample_clock())
+        stage.sample()
+        # the edge after the write latched it, and it drives the stage over the next period
+        assert servicer.samples == edge + 1
+        np.testing.assert_array_equal(servicer.held, [0.5 * k, 0.25 * k])
+        np.testing.assert_array_equal(stage.acknowledged_output, [0.5 * k, 0.25 * k])
+    assert not any(late) and stage.late_sample_clocks == 0
+    assert stage.close(np.zeros(2)) is None
+    np.testing.assert_array_equal(stage.acknowledged_output, [0.0, 0.0])
+
+
+def test_pipelined_a_failed_write_is_a_write_fault_at_the_wait(wall: tuple[str, Any]) -> None:
+    address, servicer = wall
+    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), SLOW, np.zeros(2))
+    stage.connect()
+    assert stage.pipeline_calls(True)
+    stage.write(np.array([1.0, 1.0]))
+    stage.wait_for_sample_clock()
+    stage.sample()
+    servicer.inject(-200088, call="WriteAnalogF64")
+    stage.write(np.array([2.0, 2.0]))  # in flight: its answer comes with the wait's
+    with pytest.raises(BackendFault, match="-200088 in write of the amplifier outputs"):
+        stage.wait_for_sample_clock()
+    np.testing.assert_array_equal(stage.acknowledged_output, [1.0, 1.0])  # what the card took
+    assert stage.close(np.zeros(2)) is None
+
+
+def test_the_dry_round_trips_tell_a_cards_clock_from_a_virtual_one(
+    fake: tuple[str, Any], wall: tuple[str, Any]
+) -> None:
+    from ccc_stage_driver.timing_budget import assess, measure_round_trips
+
+    for (address, _), on_wall_time in ((fake, False), (wall, True)):
+        stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), 100.0, np.zeros(2))
+        stage.connect()
+        trips = measure_round_trips(
+            stage.wait_for_sample_clock, stage.sample, lambda: stage.write(np.zeros(2)), 0.01
+        )
+        budget = assess(trips, 100.0)
+        assert budget.wall_clock is on_wall_time, budget
+        assert trips.probe_late is on_wall_time  # the clock ran on over the idle gap
+        assert stage.close(np.zeros(2)) is None
+
+
+class _WallClockLibrary:
+    """
+    A stand-in for libnidaqmx's HWTSP calls on a sample clock running on the monotonic clock.
+
+    DAQmxWaitForNextSampleClock returns at the next edge, or at once with -209802 (isLate) when
+    an edge passed since the previous call, as DAQmx does; reads and writes cost ``call_s``
+    each (NI-DAQmx on a PCIe X Series card: ~10-30 us a single-point call; 50 us here).
+    """
+
+    def __init__(self, rate_hz: float, call_s: float = 50e-6) -> None:
+        self.period_ns = 1e9 / rate_hz
+        self.call_s = call_s
+        self.start_ns = time.monotonic_ns()
+        self.waited = 0
+        self.late = 0
+        self.latched: list[tuple[int, tuple[float, ...]]] = []
+
+    def edges(self) -> int:
+        return int((time.monotonic_ns() - self.start_ns) // self.period_ns)
+
+    def cost(self) -> None:
+        until = time.perf_counter() + self.call_s
+        while time.perf_counter() < until:  # the driver's call is busy, not sleeping
+            pass
+
+    def wait(self, handle: Any, timeout: float, is_late: Any) -> int:
+        passed = self.edges()
+        if passed > self.waited:
+            self.waited, self.late = passed, self.late + 1
+            is_late[0] = 1
+            return -209802
+        edge_ns = self.start_ns + (self.waited + 1) * self.period_ns
+        while (remaining := edge_ns - time.monotonic_ns()) > 0:
+            if remaining > 200_000:  # then spin: sleep(0) would give the core away
+                time.sleep((remaining - 150_000) / 1e9)
+        self.waited += 1
+        is_late[0] = 0
+        return 0
+
+    def read_one_sample(self, volts: Any, timeout: float = 0.0) -> None:
+        self.cost()
+        volts[:] = (1.0, 2.0)
+
+    def write_one_sample(self, command: Any, timeout: float = 0.0) -> None:
+        self.cost()
+        self.latched.append((self.edges() + 1, tuple(command)))
+
+
+def test_the_local_driver_path_at_1_khz_on_a_wall_clock_stand_in(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """
+    The C-library path at 1 kHz on wall time: the budget fits, every missed edge is reported.
+
+    The driver's real-time schedule (wake the measured time before the edge, write, wait, read)
+    over the stand-in's clock for 1000 periods. Whether this machine keeps up is a timing figure
+    (printed; docs/hardware.md); checked: the budget admits 1 kHz with 50 us calls, each late
+    edge the card saw is one the backend reports, and each write went out at the next edge.
+    """
+    import threading
+
+    import nidaqmx
+    from nidaqmx import _lib
+
+    from ccc_stage_driver.timing_budget import assess, measure_round_trips, wake_early_ns
+
+    rate = 1000.0
+    card = _WallClockLibrary(rate)
+    prototype = ctypes.CFUNCTYPE(
+        ctypes.c_int32, ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(_lib.c_bool32)
+    )
+    function = prototype(card.wait)
+    function.arg_lock = threading.Lock()
+    library = type("Library", (), {"DAQmxWaitForNextSampleClock": function})()
+    monkeypatch.setattr(_lib.lib_importer, "_windll", library)
+    task = type("Task", (), {"_handle": ctypes.c_void_p(0x1234), "_interpreter": None})
+    stage = NidaqmxBackend(NidaqmxSettings(), rate, np.zeros(2))
+    stage._nidaqmx, stage._ai, stage._running = nidaqmx, task, True
+    stage._reader = stage._writer = card  # what connect() leaves, without a driver
+    assert stage.pipeline_calls(True) is False  # nothing to pipeline with the local driver
+
+    trips = measure_round_trips(
+        stage.wait_for_sample_clock, stage.sample, lambda: stage.write(np.zeros(2)), 1 / rate
+    )
+    budget = assess(trips, rate)
+    assert budget.wall_clock and not budget.pipelined and budget.fits, budget.describe()
+    wake_ns = wake_early_ns(budget, 300_000, 1e9 / rate)
+    late = stage.wait_for_sample_clock()  # the clock ran on over the probe's gap
+    # a late wait returns at once, off the edges: the driver's next tick is due at once
+    edge_ns = time.monotonic_ns() - (round(1e9 / rate) if late else 0)
+    card_late, backend_late, positions = card.late, stage.late_sample_clocks, []
+    for k in range(1000):
+        deadline = edge_ns + round(1e9 / rate) - wake_ns
+        while (remaining := deadline - time.monotonic_ns()) > 0:
+            if remaining > 200_000:  # then spin: sleep(0) would give the core away
+                time.sleep((remaining - 150_000) / 1e9)
+        stage.write(np.array([1e-3 * k, 0.0]))
+        late = stage.wait_for_sample_clock()
+        edge_ns = time.monotonic_ns() - (round(1e9 / rate) if late else 0)
+        positions.append(stage.sample())  # checked after the loop: no slow call inside it
+    missed = card.late - card_late
+    print(f"\nlocal driver stand-in at 1 kHz: {budget.describe()}; {missed} of 1000 late here")
+    assert stage.late_sample_clocks - backend_late == missed  # every one reported, none made up
+    np.testing.assert_array_equal(positions, np.tile(np.array([1.0, 2.0]) / 2e5, (1000, 1)))
+    edges = [edge for edge, _ in card.latched[-1000:]]
+    # in order; two in one period only where the loop was late (the last one goes out)
+    assert all(b >= a for a, b in zip(edges, edges[1:]))
+    assert sum(b == a for a, b in zip(edges, edges[1:])) <= missed
