@@ -271,7 +271,7 @@ def test_real_time_over_grpc_on_the_cards_clock_misses_no_edge_and_tracks_as_loc
 
 
 def test_a_rate_the_transport_cannot_hold_is_refused_at_activate_in_one_line(tmp_path):
-    """1 kHz over gRPC with 0.7 ms a call: refused, with the measured cost and the rate that fits."""
+    """1 kHz over gRPC at 0.7 ms a call: refused, with the measured cost and the rate that fits."""
     server, address = start_fake_daq(tmp_path / "ao.jsonl", "--clock", "wall", *LATENCY)
     argv = [sys.executable, "-m", "ccc_stage_driver.driver_node", "--ros-args",
             "-p", "backend:=nidaqmx", "-p", f"daq_grpc_address:={address}",

@@ -165,8 +165,10 @@ def test_the_papers_experiment_through_the_nodes_on_the_nidaqmx_backend(fake_daq
     [
         ("", ("NI-DAQmx driver not found", "install NI-DAQmx for Linux", "daq_grpc_address")),
         ("127.0.0.1:1", ("127.0.0.1:1 is unreachable", "fix daq_grpc_address")),
+        # YAML reads "127.0.0.1:" as a mapping: rcl itself refused it with an RCLError traceback
+        ("127.0.0.1:", ("cannot parse the parameter override", "daq_grpc_address:=127.0.0.1:")),
     ],
-    ids=["no NI driver", "no device server"],
+    ids=["no NI driver", "no device server", "no port"],
 )
 def test_the_driver_says_what_is_missing_in_one_line_without_a_traceback(address, words):
     if not address and ctypes.util.find_library("nidaqmx"):

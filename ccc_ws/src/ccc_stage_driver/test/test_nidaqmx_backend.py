@@ -595,7 +595,7 @@ def test_errors_come_as_ni_grpc_device_sends_them_and_the_library_parses_them(
     fake: tuple[str, Any],
 ) -> None:
     """
-    gRPC UNKNOWN, DAQmx's extended error info as details, the code in the ``ni-error`` trailer.
+    Status UNKNOWN, DAQmx's extended error info as details, the code in the ``ni-error`` trailer.
 
     ni/grpc-device's ApiErrorAndDescriptionToStatus; nidaqmx 1.7's gRPC interpreter
     (``_handle_rpc_error``) turns it into a DaqError with that code, and the backend's fault says
