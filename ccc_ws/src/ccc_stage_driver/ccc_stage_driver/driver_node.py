@@ -725,9 +725,11 @@ class StageDriver(LifecycleNode):
             # the card's sample clock paces the loop: the write goes out as soon as the command
             # for the last sample is there, at the latest the measured wake-up time before the
             # next edge, and the backend waits for the edge (the monotonic clock and the card's
-            # drift apart, so the deadline follows the card's last edge)
+            # drift apart, so the deadline follows the card's last edge). An emulator on virtual
+            # time makes an edge per wait: the deadline alone paces it.
             deadline = self._last_clock_ns + round(self.period_ns) - self._wake_early_ns
-            if self.answered_k >= self.k:
+            on_a_clock = self._budget is not None and self._budget.wall_clock
+            if on_a_clock and self.answered_k >= self.k:
                 return min(deadline, time.monotonic_ns())
             return deadline
         return self._anchor_mono_ns + round((self._next_k - self._anchor_k) * self.period_ns)
