@@ -63,6 +63,12 @@ from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_common.stamps import NS_PER_S
 from ccc_stage_driver.backend import BackendFault, BackendUnavailable, make_backend, StageBackend
+from ccc_stage_driver.endpoints import (
+    CommandActivity,
+    CommanderWatch,
+    graph_endpoints,
+    second_drivers,
+)
 from ccc_stage_driver.noise_shaping import dac_grid, DacGrid, NoiseShapedQuantizer
 from ccc_stage_driver.parameters import (
     guard_config_from_parameters,
@@ -185,6 +191,7 @@ class StageDriver(LifecycleNode):
             "late_commands": 0,
             "skipped_ticks": 0,
             "unmatched_commands": 0,
+            "repeated_answers": 0,
             "foreign_frame_commands": 0,
             "late_sample_clocks": 0,
         }
@@ -218,6 +225,8 @@ class StageDriver(LifecycleNode):
         self._diagnostics_period_s = 1.0
         self._samples_at_last_diagnostics = (time.monotonic(), 0)
         self.create_timer(self._diagnostics_period_s, self._publish_diagnostics, clock=self._wall)
+        self._command_activity = CommandActivity()
+        self._commanders = CommanderWatch(self.resolve_topic_name(topics.COMMAND))
         self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_one_commander, clock=self._wall)
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -413,19 +422,27 @@ class StageDriver(LifecycleNode):
 
     def _check_one_commander(self) -> None:
         """A second publisher of commands, or a second driver of positions, is a fault."""
-        for relative, role in ((topics.COMMAND, "commander"), (topics.POSITION, "stage driver")):
-            topic = self.resolve_topic_name(relative)
-            publishers = self.get_publishers_info_by_topic(topic)
-            ours = self.get_fully_qualified_name()
-            names = sorted(
-                {f"{p.node_namespace.rstrip('/')}/{p.node_name}" for p in publishers}
-            )
-            others = [n for n in names if n != ours]
-            if relative == topics.COMMAND and len(publishers) > 1:
-                self._fault(f"{len(publishers)} publishers on {topic} ({', '.join(names)}): "
-                            f"one {role} only")
-            elif relative == topics.POSITION and others:
-                self._fault(f"a second {role} publishes {topic} ({', '.join(others)})")
+        now = time.monotonic()
+        counts = self.counts
+        self._command_activity.observe(
+            now,
+            self.answered_k + self.guard.refused + counts["unmatched_commands"]
+            + counts["foreign_frame_commands"] + counts["repeated_answers"],
+        )
+        command_topic = self.resolve_topic_name(topics.COMMAND)
+        fault, notes = self._commanders.update(
+            graph_endpoints(self.get_publishers_info_by_topic(command_topic)),
+            self._command_activity.quiet(now) if self.active else 0.0,
+            counts["repeated_answers"] if self.mode == "realtime" else 0,
+        )
+        for note in notes:
+            self.get_logger().warning(note)
+        position_topic = self.resolve_topic_name(topics.POSITION)
+        fault = fault or second_drivers(
+            position_topic, graph_endpoints(self.get_publishers_info_by_topic(position_topic))
+        )
+        if fault:
+            self._fault(fault)
 
     # helpers ------------------------------------------------------------------------------------
     def _apply_guard(self, values: Mapping[str, Any]) -> None:
@@ -536,8 +553,7 @@ class StageDriver(LifecycleNode):
             return  # for another stage: a mis-wired controller, not ours to apply
         k = self._matching_sample(msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
         if k is None or k <= self.answered_k:
-            if k is None:
-                self.counts["unmatched_commands"] += 1
+            self.counts["unmatched_commands" if k is None else "repeated_answers"] += 1
             return  # a duplicate answer to a retransmitted sample, or one for no sample of ours
         now_s = (
             self._stage_time_ns(k)
@@ -709,6 +725,7 @@ class StageDriver(LifecycleNode):
             output_x=self.guard.output[0],
             output_y=self.guard.output[1],
             dac_noise_shaping=self.shaper is not None,
+            leftover_commanders=len(self._commanders.leftovers),
         )
         if self.latencies:
             p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99]) * 1e3

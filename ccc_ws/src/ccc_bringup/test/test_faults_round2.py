@@ -1,0 +1,112 @@
+# SPDX-License-Identifier: Apache-2.0
+"""
+Faults round 2 (issue #21): impostors, restarts, safe holds, storms, through the real processes.
+
+Each test drives the suite's nodes as separate processes and injects the fault as a user would
+(a second process, SIGKILL, SIGSTOP, a parameter storm); the assertions are on states, counts and
+log lines, not on timings.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import pytest
+from std_srvs.srv import Trigger
+
+from ccc_bringup.suite import SUITE
+from ccc_bringup.testing import (
+    diagnostic_status,
+    GraphClient,
+    private_ros_env,
+    start_suite,
+    stop_all,
+    wait_until,
+)
+
+pytestmark = pytest.mark.ros
+
+
+def spec(executable: str) -> list:
+    return [s for s in SUITE if s.executable == executable]
+
+
+def controller_status(arrays) -> dict:
+    return diagnostic_status(arrays, "/ccc_controller: law")
+
+
+def driver_status(arrays) -> dict:
+    return diagnostic_status(arrays, "/stage_driver: stage")
+
+
+def output_of(process) -> str:
+    return "".join(process.output)
+
+
+@pytest.fixture
+def suite():
+    env = private_ros_env()
+    client = GraphClient(env)
+    arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
+    processes = start_suite(env=env, echo=False)
+    try:
+        wait_until(
+            lambda: controller_status(arrays).get("message") == "controlling", 40.0, "controlling"
+        )
+        yield env, client, arrays, processes
+    finally:
+        stop_all(processes)
+        client.close()
+
+
+def by_name(processes, name: str):
+    return [p for p in processes if p.name == name]
+
+
+def test_a_second_driver_with_the_same_node_name_is_a_fault_in_both(suite):
+    """Item 1: the same parameter file, the same node name: both latch, both outputs go safe."""
+    env, client, arrays, processes = suite
+    first = by_name(processes, "stage_driver")[0]
+    second = start_suite(env=env, echo=False, specs=spec("stage_driver"))[0]
+    processes.append(second)
+    for driver in (first, second):
+        wait_until(
+            lambda: "FAULT: a second stage driver publishes /stage/position: 2 publishers"
+            in output_of(driver),
+            20.0,
+            f"the fault in the log of the {'first' if driver is first else 'second'} driver",
+        )
+    wait_until(
+        lambda: driver_status(arrays).get("state") == "fault"
+        and (driver_status(arrays)["output_x"], driver_status(arrays)["output_y"])
+        == ("0.0", "0.0"),
+        10.0,
+        "a latched fault at the safe output",
+    )
+
+
+def test_a_restarted_controller_is_not_a_second_commander_beside_its_dead_endpoint(suite):
+    """Item 2: SIGKILL leaves its endpoint in the driver's graph; the restart tracks again."""
+    env, client, arrays, processes = suite
+    driver = by_name(processes, "stage_driver")[0]
+    controller = by_name(processes, "ccc_controller")[0]
+    controller.popen.send_signal(signal.SIGKILL)
+    controller.popen.wait(10)
+    wait_until(lambda: driver_status(arrays).get("state") == "stale", 10.0, "the driver stale")
+    processes += start_suite(env=env, echo=False, specs=spec("ccc_controller"))
+    wait_until(
+        lambda: driver_status(arrays).get("state") == "ok"
+        and controller_status(arrays).get("message") == "controlling",
+        20.0,
+        "the restarted controller tracking",
+    )
+    wait_until(
+        lambda: "taken for a dead process's leftover endpoint" in output_of(driver),
+        5.0,
+        "the driver naming the leftover endpoint",
+    )
+    assert "FAULT" not in output_of(driver), output_of(driver)[-2000:]
+    assert int(driver_status(arrays)["faults"]) == 0
+    assert int(driver_status(arrays)["leftover_commanders"]) in (0, 1)
