@@ -61,6 +61,14 @@ def suite():
         client.close()
 
 
+def wait_for_line(process, line: str, timeout: float, what: str) -> None:
+    """Wait for ``line`` in a process's output; the output's tail in the error when it does not come."""
+    try:
+        wait_until(lambda: line in output_of(process), timeout, what)
+    except TimeoutError as exc:
+        raise AssertionError(f"{exc}; {process.name} said:\n{output_of(process)[-3000:]}")
+
+
 def by_name(processes, name: str):
     return [p for p in processes if p.name == name]
 
@@ -72,9 +80,9 @@ def test_a_second_driver_with_the_same_node_name_is_a_fault_in_both(suite):
     second = start_suite(env=env, echo=False, specs=spec("stage_driver"))[0]
     processes.append(second)
     for driver in (first, second):
-        wait_until(
-            lambda: "FAULT: a second stage driver publishes /stage/position: 2 publishers"
-            in output_of(driver),
+        wait_for_line(
+            driver,
+            "FAULT: a second stage driver publishes /stage/position: 2 publishers",
             20.0,
             f"the fault in the log of the {'first' if driver is first else 'second'} driver",
         )
@@ -110,3 +118,40 @@ def test_a_restarted_controller_is_not_a_second_commander_beside_its_dead_endpoi
     assert "FAULT" not in output_of(driver), output_of(driver)[-2000:]
     assert int(driver_status(arrays)["faults"]) == 0
     assert int(driver_status(arrays)["leftover_commanders"]) in (0, 1)
+
+
+def trigger(client: GraphClient, service: str):
+    return client.call(Trigger, service, Trigger.Request())
+
+
+def test_a_safe_hold_of_the_driver_is_not_blamed_on_the_gains_and_one_reset_resumes(suite):
+    """
+    Item 3: a paused controller (the driver goes stale) and a latched driver fault (~/stop).
+
+    The controller learns from stage/guard_state that the output was held safe: no "diverging",
+    and the driver's ~/reset alone brings the loop back (the controller needs none).
+    """
+    env, client, arrays, processes = suite
+    controller = by_name(processes, "ccc_controller")[0]
+    controller.popen.send_signal(signal.SIGSTOP)
+    time.sleep(2.0)
+    controller.popen.send_signal(signal.SIGCONT)
+    wait_for_line(controller, "the stage driver follows again", 15.0,
+                  "the controller resuming after the stale hold")
+    assert trigger(client, "/stage_driver/stop").success
+    wait_for_line(controller, "holds its output safe (fault: emergency stop", 10.0,
+                  "the controller naming the driver's fault")
+    time.sleep(2.0)  # the output at the safe value, the stage at rest far from the path
+    assert trigger(client, "/stage_driver/reset").success
+    wait_until(
+        lambda: driver_status(arrays).get("state") == "ok"
+        and controller_status(arrays).get("message") == "controlling",
+        20.0,
+        "tracking again after one reset",
+    )
+    time.sleep(3.0)  # the watchdog's reacquisition time, and more
+    status = controller_status(arrays)
+    assert "diverging" not in output_of(controller), output_of(controller)[-3000:]
+    # (a loaded machine adds stale holds of its own: at least the two injected)
+    assert int(status["divergence_faults"]) == 0 and int(status["driver_holds"]) >= 2, status
+    assert status["message"] == "controlling"

@@ -15,6 +15,7 @@ from __future__ import annotations
 POSITION = "stage/position"
 TRUE_POSITION = "stage/true_position"
 COMMAND = "stage/command"
+GUARD_STATE = "stage/guard_state"
 PATH = "ccc/path"
 PATH_DESCRIPTION = "ccc/path_description"
 REFERENCE = "ccc/reference"

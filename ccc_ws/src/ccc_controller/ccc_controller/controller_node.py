@@ -34,7 +34,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from ccc_common import qos, topics
+from ccc_common import guard_state, qos, topics
 from ccc_common.intra_process import (
     create_publisher,
     create_subscription,
@@ -61,6 +61,11 @@ from ccc_paths.reference_codec import (
     reference_from_cdr,
     reference_from_message,
 )
+
+
+#: After the stage driver held its output safe, the stage has this long (s) to come back within
+#: divergence_error of the path before the watchdog says it did not (watchdog module docstring).
+REACQUIRE_TIME_S = 2.0
 
 
 def _plain(values: Mapping[str, Any]) -> dict[str, Any]:
@@ -124,6 +129,7 @@ class ControllerNode(Node):
             "refused_path_descriptions": 0,
             "divergence_faults": 0,
             "refused_reference_jumps": 0,
+            "driver_holds": 0,
         }
         self.max_reference_jump = float(declared["max_reference_jump"])
         self._refused_paths: set[int] = set()
@@ -131,9 +137,12 @@ class ControllerNode(Node):
         self._last_measured: Optional[np.ndarray] = None
         self.position_limit = float(declared["position_limit"])
         self.watchdog = DivergenceWatchdog(
-            declared["divergence_error"], round(declared["saturation_time"] * self.control_rate)
+            declared["divergence_error"],
+            round(declared["saturation_time"] * self.control_rate),
+            round(REACQUIRE_TIME_S * self.control_rate),
         )
         self.fault: Optional[str] = None
+        self._driver_holds_seen: Optional[int] = None
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.measurement_timeout = float(declared["measurement_timeout"])
         self._last_sample_wall = 0.0
@@ -160,6 +169,7 @@ class ControllerNode(Node):
         self.create_subscription(
             String, topics.PATH_DESCRIPTION, self._on_description, qos.LATCHED
         )
+        self.create_subscription(String, topics.GUARD_STATE, self._on_guard_state, qos.LATCHED)
         create_subscription(
             self,
             bus,
@@ -353,6 +363,37 @@ class ControllerNode(Node):
         self._publish_diagnostics()
         return True
 
+    def _on_guard_state(self, msg: String) -> None:
+        """The driver's guard changed state: a safe hold suspends the watchdog, bumplessly resumed."""
+        try:
+            guard = guard_state.decode(msg.data)
+        except ValueError as exc:
+            self.get_logger().error(f"ignored stage/guard_state: {exc}")
+            return
+        cause = guard.state + (f": {guard.reason}" if guard.reason else "")
+        missed = self._driver_holds_seen is not None and guard.holds > self._driver_holds_seen
+        self._driver_holds_seen = guard.holds
+        if guard.holding:
+            if self.watchdog.held is None:
+                self.get_logger().warning(
+                    f"the stage driver holds its output safe ({cause}): the stage does not follow"
+                    " the commands, the divergence watchdog waits; "
+                    + ("~/reset the stage driver once the cause is gone (the controller needs "
+                       "no reset)" if guard.state == "fault" else "it resumes when commands do")
+                )
+            self.watchdog.driver_held(cause)
+        elif self.watchdog.held is not None or missed:
+            if self.watchdog.held is None:  # the hold began and ended while this was not listening
+                self.watchdog.driver_held("a hold this controller did not see begin")
+            # bumpless: the law goes on from the output the driver slews from
+            self.law.reset(np.clip(guard.output, self.law.config.u_min, self.law.config.u_max))
+            self.watchdog.driver_follows()
+            self.counts["driver_holds"] += 1
+            self.get_logger().info(
+                f"the stage driver follows again ({guard.state}) from {list(guard.output)} V: the "
+                "law restarts from that output"
+            )
+
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self.fault:
             response.success, response.message = False, "no fault is latched"
@@ -383,6 +424,9 @@ class ControllerNode(Node):
         silent_s = time.monotonic() - self._last_sample_wall if self._last_sample_wall else 0.0
         if self.fault:
             status.level, status.message = DiagnosticStatus.ERROR, self.fault
+        elif self.watchdog.held is not None:
+            status.level = DiagnosticStatus.WARN
+            status.message = f"the stage driver holds its output safe ({self.watchdog.held})"
         elif silent_s > self.measurement_timeout:
             status.level = DiagnosticStatus.WARN if self.lockstep else DiagnosticStatus.ERROR
             status.message = (

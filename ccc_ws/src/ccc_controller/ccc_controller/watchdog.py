@@ -8,6 +8,13 @@ when the command has stayed saturated (on either axis) for ``saturation_samples`
 during that run, either swung across more than half the amplifier range (chattering) or had an
 axial or contour error beyond ``divergence_error`` (m). A stage at rest against the lower limit is
 saturated but neither, so it never trips.
+
+While the stage driver holds its output safe (stale commands, a latched fault) the stage does not
+follow the commands at all: :meth:`DivergenceWatchdog.driver_held` suspends the judgement. When
+the driver follows again the stage is brought back from wherever the hold left it, saturated
+with a large error for as long as that takes: that is the hold's doing, not the gains'. Until
+the error first comes back within ``divergence_error`` (at most ``reacquire_samples`` samples)
+only chattering counts; a stage that does not come back in that time is reported as what it is.
 """
 
 from __future__ import annotations
@@ -21,9 +28,28 @@ from numpy.typing import ArrayLike
 class DivergenceWatchdog:
     """Feed it every law output; :meth:`update` returns why it tripped, once, else None."""
 
-    def __init__(self, divergence_error: float, saturation_samples: int) -> None:
+    def __init__(
+        self, divergence_error: float, saturation_samples: int, reacquire_samples: int = 2000
+    ) -> None:
         self.divergence_error = float(divergence_error)
         self.saturation_samples = max(1, int(saturation_samples))
+        self.reacquire_samples = max(1, int(reacquire_samples))
+        self.held: Optional[str] = None  # why the driver holds its output safe
+        self.reacquiring = 0  # samples left to come back after a hold
+        self._hold_reason = ""
+        self.reset()
+
+    def driver_held(self, reason: str) -> None:
+        """The driver holds its output safe (``reason``): nothing to judge until it follows."""
+        self.held = self._hold_reason = reason
+        self.reacquiring = 0
+        self.reset()
+
+    def driver_follows(self) -> None:
+        """The driver follows commands again: the stage comes back from where the hold left it."""
+        if self.held is not None:
+            self.held = None
+            self.reacquiring = self.reacquire_samples
         self.reset()
 
     def reset(self) -> None:
@@ -38,6 +64,10 @@ class DivergenceWatchdog:
 
         ``u_min``, ``u_max`` V: the amplifier range the command saturates at.
         """
+        if self.held is not None:
+            return None
+        if self.reacquiring:
+            return self._reacquire(out, u_min, u_max)
         if not out.saturated.any():  # the common case, once per sample: no numpy dispatch
             if self._run:
                 self.reset()
@@ -60,4 +90,38 @@ class DivergenceWatchdog:
             + f", error up to {self._run_max_error:.3g} m (divergence_error "
             f"{self.divergence_error:g} m); commands stopped, the driver ramps to its safe value; "
             "fix the gains, then ~/reset"
+        )
+
+    def _reacquire(self, out: Any, u_min: ArrayLike, u_max: ArrayLike) -> Optional[str]:
+        """After a hold: chattering still trips; the error only once the stage is back or late."""
+        error = max(float(np.max(np.abs(out.error))), float(np.max(np.abs(out.contour.vector))))
+        if error <= self.divergence_error:
+            self.reacquiring = 0
+            self.reset()
+            return None
+        self.reacquiring -= 1
+        if not self.reacquiring:
+            return (
+                f"the stage did not come back within divergence_error {self.divergence_error:g} m "
+                f"of the path in {self.reacquire_samples} samples after the stage driver held "
+                f"its output safe ({self._hold_reason}); error {error:.3g} m; commands stopped, "
+                "the driver ramps to its safe value; check the stage and the driver, then ~/reset"
+            )
+        if not out.saturated.any():
+            if self._run:
+                self.reset()
+            return None
+        command = np.reshape(out.command, 2)
+        self._run += 1
+        self._low = np.minimum(self._low, command)
+        self._high = np.maximum(self._high, command)
+        span = float(np.max(self._high - self._low))
+        if self._run < self.saturation_samples or not span > 0.5 * float(
+            np.min(np.asarray(u_max) - np.asarray(u_min))
+        ):
+            return None
+        return (
+            f"diverging: the command stayed saturated for {self._run} samples, banging across "
+            f"{span:.3g} V while the stage came back after a hold; commands stopped, the driver "
+            "ramps to its safe value; fix the gains, then ~/reset"
         )

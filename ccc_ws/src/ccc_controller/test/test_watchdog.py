@@ -39,3 +39,39 @@ def test_a_large_error_while_saturated_trips_and_an_unsaturated_sample_restarts_
     assert dog.update(output((9, 5), (False, False), error=30e-6), U_MIN, U_MAX) is None
     results = [dog.update(output((10, 5), (True, False), 30e-6), U_MIN, U_MAX) for _ in range(50)]
     assert results[-1] and "error up to 3e-05 m" in results[-1] and not any(results[:-1])
+
+
+def test_a_safe_hold_of_the_driver_suspends_it_and_the_way_back_is_not_blamed_on_the_gains():
+    watchdog = DivergenceWatchdog(20e-6, 50, reacquire_samples=300)
+    watchdog.driver_held("stale")
+    # the stage sits at the safe value, far from the path, the command saturated: no judgement
+    assert all(watchdog.update(output((10.0, 10.0), True, 35e-6), U_MIN, U_MAX) is None
+               for _ in range(500))
+    watchdog.driver_follows()
+    # coming back from 35 um saturated at one limit for 200 samples: the hold's doing
+    assert all(watchdog.update(output((10.0, 10.0), True, 35e-6), U_MIN, U_MAX) is None
+               for _ in range(200))
+    assert watchdog.update(output((1.0, 1.0), False, 1e-6), U_MIN, U_MAX) is None  # back
+    assert not watchdog.reacquiring
+    # from now on the usual rule: saturated with a large error trips after 50 samples
+    reasons = [watchdog.update(output((10.0, 10.0), True, 35e-6), U_MIN, U_MAX) for _ in range(50)]
+    assert reasons[-1].startswith("diverging")
+
+
+def test_a_stage_that_does_not_come_back_after_a_hold_is_named_as_such():
+    watchdog = DivergenceWatchdog(20e-6, 50, reacquire_samples=300)
+    watchdog.driver_held("fault: emergency stop (~/stop)")
+    watchdog.driver_follows()
+    reasons = [watchdog.update(output((10.0, 10.0), True, 35e-6), U_MIN, U_MAX) for _ in range(300)]
+    assert reasons[:-1] == [None] * 299
+    assert reasons[-1].startswith("the stage did not come back within divergence_error")
+    assert "fault: emergency stop (~/stop)" in reasons[-1]
+
+
+def test_chattering_on_the_way_back_still_trips():
+    watchdog = DivergenceWatchdog(20e-6, 50, reacquire_samples=3000)
+    watchdog.driver_held("stale")
+    watchdog.driver_follows()
+    reasons = [watchdog.update(output((10.0 if i % 2 else 0.0, 0.0), True, 35e-6), U_MIN, U_MAX)
+               for i in range(50)]
+    assert reasons[-1].startswith("diverging") and "banging across 10 V" in reasons[-1]

@@ -50,9 +50,10 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from ccc_common import messages, qos, topics
+from ccc_common import guard_state, messages, qos, topics
 from ccc_common.intra_process import (
     create_publisher,
     create_subscription,
@@ -210,6 +211,8 @@ class StageDriver(LifecycleNode):
         )
         self._true_wanted = subscription_count(self._true_pub)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._guard_state_pub = self.create_publisher(String, topics.GUARD_STATE, qos.LATCHED)
+        self._announced_state: Optional[GuardState] = None
         create_subscription(
             self, bus, Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM
         )
@@ -405,6 +408,7 @@ class StageDriver(LifecycleNode):
     def _fault(self, reason: str) -> None:
         if self.guard.trip(reason):
             self.get_logger().error(f"FAULT: {reason}; output ramping to the safe value, latched")
+            self._announce_guard_state()
             self._publish_diagnostics()
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -417,6 +421,7 @@ class StageDriver(LifecycleNode):
         self.monitor.reset()
         response.success = problem is None
         response.message = problem or "fault cleared: following commands from the present output"
+        self._announce_guard_state()
         self._publish_diagnostics()
         return response
 
@@ -657,6 +662,17 @@ class StageDriver(LifecycleNode):
             self.backend.write(self._to_dac(self.guard.update(now_s, self.period_ns / NS_PER_S)))
         except BackendFault as exc:
             self._fault(f"{self.backend_name} backend: {exc}")
+        if self.guard.state is not self._announced_state:
+            self._announce_guard_state()
+
+    def _announce_guard_state(self) -> None:
+        """``stage/guard_state`` on a change: the controller must know when commands are not followed."""
+        guard = self.guard
+        self._announced_state = guard.state
+        self._guard_state_pub.publish(String(data=guard_state.encode(
+            guard.state.value, float_pair(guard.output), guard.fault_reason or "",
+            guard.stale_events + guard.faults,
+        )))
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
