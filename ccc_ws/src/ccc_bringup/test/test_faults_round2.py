@@ -9,7 +9,9 @@ log lines, not on timings.
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -21,6 +23,7 @@ from ccc_bringup.testing import (
     diagnostic_status,
     GraphClient,
     private_ros_env,
+    start_process,
     start_suite,
     stop_all,
     wait_until,
@@ -155,3 +158,54 @@ def test_a_safe_hold_of_the_driver_is_not_blamed_on_the_gains_and_one_reset_resu
     # (a loaded machine adds stale holds of its own: at least the two injected)
     assert int(status["divergence_faults"]) == 0 and int(status["driver_holds"]) >= 2, status
     assert status["message"] == "controlling"
+
+
+def ended(process, timeout: float) -> int:
+    """The exit code; AssertionError with the output when the process does not end in time."""
+    try:
+        return process.popen.wait(timeout)
+    except Exception:
+        process.stop()
+        raise AssertionError(f"{process.name} did not end; it said:\n{output_of(process)[-2000:]}")
+
+
+def test_a_fifo_as_path_file_is_refused_in_one_line(tmp_path):
+    """Item 8: the open no longer blocks for a writer that never comes."""
+    fifo = tmp_path / "p.ngc"
+    os.mkfifo(fifo)
+    publisher = start_suite(
+        env=private_ros_env(), echo=False, specs=spec("trajectory_publisher"),
+        overrides={"trajectory_publisher": {"path_file": str(fifo)}},
+    )[0]
+    assert ended(publisher, 30.0) == 1
+    lines = [line for line in output_of(publisher).splitlines() if line.strip()]
+    assert lines == [f"trajectory_publisher: cannot run path_file: {fifo}: not a regular file "
+                     "(a FIFO); give a G-code or CSV file"], lines
+
+
+def test_ctrl_c_ends_a_node_that_is_still_starting(tmp_path):
+    """Item 8: SIGINT during start-up (here: blocked opening a FIFO in create) ends the process."""
+    fifo = tmp_path / "blocks"
+    os.mkfifo(fifo)
+    code = (
+        "import sys; from ccc_common.node_main import run_nodes; "
+        f"sys.exit(run_nodes(lambda: (open({str(fifo)!r}).read(), None), name='starting'))"
+    )
+    process = start_process("starting", [sys.executable, "-c", code], private_ros_env(),
+                            echo=False)
+    time.sleep(3.0)  # imported, initialised and blocked in the open
+    process.popen.send_signal(signal.SIGINT)
+    assert ended(process, 20.0) == 0
+    assert "starting: stopped while starting" in output_of(process)
+
+
+def test_a_preset_longer_than_the_sample_limit_is_refused_with_its_count():
+    """Item 6: 1000 turns would be 1,005,001 samples (1.1 GiB): one line, exit 1."""
+    publisher = start_suite(
+        env=private_ros_env(), echo=False, specs=spec("trajectory_publisher"),
+        overrides={"trajectory_publisher": {"turns": 1000}},
+    )[0]
+    assert ended(publisher, 30.0) == 1
+    assert "the line_circle path is 1005001 samples (1005 s at 1000 Hz), limit 200000" in (
+        output_of(publisher)
+    ), output_of(publisher)

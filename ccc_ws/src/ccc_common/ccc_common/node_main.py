@@ -53,9 +53,16 @@ def run_nodes(
         signal_handler_options=SignalHandlerOptions.NO,
     )
     stop = threading.Event()
-    previous = {
-        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
+    starting = [True]
+
+    def on_signal(*_: Any) -> None:
+        stop.set()
+        if starting[0]:
+            # still building the nodes (reading a program, planning a path): nothing to stop
+            # cleanly yet, so the signal ends the start-up wherever it is, a blocking open too
+            raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     nodes: Sequence[Node] = ()
     try:
         try:
@@ -63,8 +70,13 @@ def run_nodes(
         except (ValueError, ParameterException) as error:
             print(f"{name}: {error}", file=sys.stderr)
             return 1
+        finally:
+            starting[0] = False
         spin_nodes(nodes, bus, until=stop.is_set)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except KeyboardInterrupt:
+        if not nodes:
+            print(f"{name}: stopped while starting", file=sys.stderr)
+    except ExternalShutdownException:
         pass
     finally:
         for node in reversed(nodes):

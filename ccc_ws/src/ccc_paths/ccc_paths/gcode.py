@@ -70,6 +70,7 @@ from dataclasses import dataclass
 import math
 import os
 import re
+import stat
 from typing import Optional
 
 from ccc_paths.toolpath import Move, Point, ProgramError, SourceLocation
@@ -147,20 +148,60 @@ def read_gcode(path: str | os.PathLike[str]) -> list[Move]:
     return parse_gcode(read_text(path), file=os.fspath(path))
 
 
+#: The largest program read, in bytes and lines: a line takes about 30 us and 0.65 kB to parse
+#: (measured, 200,000 lines: 5.9 s, 130 MiB), so a program file costs at most about 3 s to read;
+#: its moves are bounded again by MAX_PROGRAM_MOVES (program_path) before they are planned.
+MAX_PROGRAM_BYTES = 16 * 1024 * 1024
+MAX_PROGRAM_LINES = 100_000
+
+
 def read_text(path: str | os.PathLike[str]) -> str:
     """
     The text of a program file (UTF-8, a leading byte-order mark dropped).
 
     An unreadable or non-UTF-8 file is a ProgramError naming the file (and the line of a bad byte).
+    Only a regular file is read: a FIFO would block the open until a writer comes (forever, for
+    a node that cannot be stopped then), a device or a directory never ends or is not text. The
+    file is opened non-blocking and checked before anything is read; beyond MAX_PROGRAM_BYTES it
+    is refused unread.
     """
     name = os.fspath(path)
     try:
-        with open(name, "rb") as stream:
-            raw = stream.read()
+        fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as error:
         raise ProgramError(
             None, f"{name}: cannot read the program ({error.strerror}); check the path"
         ) from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        kind = (
+            "a FIFO" if stat.S_ISFIFO(info.st_mode)
+            else "a directory" if stat.S_ISDIR(info.st_mode)
+            else "a device" if stat.S_ISCHR(info.st_mode) or stat.S_ISBLK(info.st_mode)
+            else "a socket" if stat.S_ISSOCK(info.st_mode) else "not a file"
+        )
+        raise ProgramError(
+            None, f"{name}: not a regular file ({kind}); give a G-code or CSV file"
+        )
+    with os.fdopen(fd, "rb") as stream:
+        if info.st_size > MAX_PROGRAM_BYTES:
+            raise ProgramError(
+                None, f"{name}: program too long: {info.st_size} bytes, limit "
+                f"{MAX_PROGRAM_BYTES} bytes; split the program"
+            )
+        try:
+            raw = stream.read(MAX_PROGRAM_BYTES + 1)
+        except OSError as error:
+            raise ProgramError(
+                None, f"{name}: cannot read the program ({error.strerror}); check the path"
+            ) from None
+    lines = raw.count(b"\n") + (not raw.endswith(b"\n"))
+    if len(raw) > MAX_PROGRAM_BYTES or lines > MAX_PROGRAM_LINES:
+        raise ProgramError(
+            None, f"{name}: program too long: {lines} lines, limit {MAX_PROGRAM_LINES} lines "
+            f"({MAX_PROGRAM_BYTES} bytes); split the program or merge its collinear moves"
+        )
     try:
         return raw.decode("utf-8").removeprefix("\ufeff")
     except UnicodeDecodeError as error:

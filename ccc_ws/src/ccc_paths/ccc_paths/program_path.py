@@ -86,13 +86,25 @@ def program_format(path_file: str, path_format: str = "auto") -> str:
     return PROGRAM_SUFFIXES[suffix]
 
 
+#: The most moves planned: the planner takes about 75 us and 4.8 kB per move (issue #21: 100,000
+#: moves in 7.7 s and 479 MiB), so a program costs at most about 4 s and 240 MiB to plan.
+MAX_PROGRAM_MOVES = 50_000
+
+
 def read_program(path_file: str, path_format: str = "auto") -> list[Move]:
     """The file's moves in program mm, mm/s and s (ProgramError on any fault)."""
     if not path_file:
         raise ProgramError(None, "path_file is empty: give a G-code or CSV file")
     if program_format(path_file, path_format) == "gcode":
-        return read_gcode(path_file)
-    return read_waypoints(path_file)
+        moves = read_gcode(path_file)
+    else:
+        moves = read_waypoints(path_file)
+    if len(moves) > MAX_PROGRAM_MOVES:
+        raise ProgramError(
+            None, f"{path_file}: program too long: {len(moves)} moves, limit "
+            f"{MAX_PROGRAM_MOVES}; split the program or merge its collinear moves"
+        )
+    return moves
 
 
 def load_path(

@@ -47,6 +47,22 @@ def sample_count(duration_s: float, sample_rate_hz: float) -> int:
     return int(np.floor(duration_s * sample_rate_hz + 1e-9)) + 1
 
 
+#: The most samples one path may have: about 1.1 kB each while it is built and published (1,005,001
+#: samples peaked at 1.1 GiB, issue #21), so a path costs at most about 220 MiB: 200 s at 1 kHz.
+MAX_REFERENCE_SAMPLES = 200_000
+
+
+def sample_count_problem(duration_s: float, sample_rate_hz: float, what: str) -> Optional[str]:
+    """Why a path of ``duration_s`` at ``sample_rate_hz`` is too long to sample, else None."""
+    count = sample_count(duration_s, sample_rate_hz) if math.isfinite(duration_s) else math.inf
+    if count <= MAX_REFERENCE_SAMPLES:
+        return None
+    return (
+        f"{what} is {count} samples ({duration_s:.6g} s at {sample_rate_hz:g} Hz), limit "
+        f"{MAX_REFERENCE_SAMPLES}: fewer turns, a faster path or a lower sample_rate"
+    )
+
+
 def encode_heading(tangent: NDArray[np.float64]) -> NDArray[np.float64]:
     """
     Encode unit tangents (N,2) as yaw quaternion components (N,2).

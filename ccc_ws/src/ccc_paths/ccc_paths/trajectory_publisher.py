@@ -53,6 +53,7 @@ from ccc_paths.reference import (
     Reference,
     reference_from_path,
     sample_count,
+    sample_count_problem,
     sample_times_ns,
 )
 from ccc_paths.reference_codec import path_message, reference_chunk_message
@@ -144,6 +145,9 @@ class TrajectoryPublisher(Node):
             params = path_params_from_parameters(values)
             path = build_path(values["preset"], params, t0=t0_ns / NS_PER_S)
             preset = values["preset"]
+        problem = sample_count_problem(path.duration, self.sample_rate, f"the {preset} path")
+        if problem:
+            raise ValueError(problem)
         count = sample_count(path.duration, self.sample_rate)
         ref = reference_from_path(path, sample_times_ns(t0_ns, self.sample_rate, count))
         self._description_pub.publish(
