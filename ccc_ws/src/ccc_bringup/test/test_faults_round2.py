@@ -209,3 +209,46 @@ def test_a_preset_longer_than_the_sample_limit_is_refused_with_its_count():
     assert "the line_circle path is 1005001 samples (1005 s at 1000 Hz), limit 200000" in (
         output_of(publisher)
     ), output_of(publisher)
+
+
+def test_a_parameter_storm_is_refused_beyond_the_stated_rate_and_the_loop_goes_on(suite):
+    """
+    Item 5: 200 valid kp_x/ki_x requests at once (a storm no client pacing can soften).
+
+    Sets beyond 20 per second (bursts of 40) are refused at once with the rate in the reason;
+    the accepted ones apply; the values read back are the last accepted; the loop keeps running.
+    """
+    env, client, arrays, processes = suite
+    from rcl_interfaces.srv import SetParameters
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+
+    from ccc_bringup.testing import parameter_value
+
+    service = client.node.create_client(SetParameters, "/ccc_controller/set_parameters")
+    assert service.wait_for_service(timeout_sec=10.0)
+    samples_before = int(controller_status(arrays)["samples"])
+    kp_values = [float(10 * (i + 1)) for i in range(200)]
+    futures = [
+        service.call_async(SetParameters.Request(parameters=[
+            ParameterMsg(name="kp_x", value=parameter_value(kp)),
+            ParameterMsg(name="ki_x", value=parameter_value(5.0e6)),
+        ]))
+        for kp in kp_values
+    ]
+    wait_until(lambda: all(f.done() for f in futures), 60.0, "every answer")
+    results = [f.result().results for f in futures]
+    accepted = [kp for kp, (kp_result, _) in zip(kp_values, results) if kp_result.successful]
+    refused = [r for pair in results for r in pair if not r.successful]
+    assert refused and all(
+        r.reason.startswith("too many parameter sets: at most 20 per second (bursts of 40)")
+        for r in refused
+    ), sorted({r.reason for r in refused})
+    assert 20 <= len(accepted) < 200
+    assert client.get_parameters("ccc_controller", ["kp_x"])["kp_x"] == accepted[-1]
+    wait_until(
+        lambda: int(controller_status(arrays)["samples"]) > samples_before + 500
+        and controller_status(arrays)["message"] == "controlling",
+        20.0,
+        "the loop running on",
+    )
+    assert all(p.popen.poll() is None for p in processes)

@@ -15,6 +15,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ccc_common.parameter_table import by_name, names, ParameterSpec, ParameterTable
+from ccc_common.rate_limit import TokenBucket
+
+#: Parameter sets a node takes per second (and at once): ccc_common.rate_limit says why.
+PARAMETER_SETS_PER_S = 20.0
+PARAMETER_SET_BURST = 40.0
 
 Validator = Callable[[Mapping[str, Any]], Optional[str]]
 Applier = Callable[[Mapping[str, Any]], None]
@@ -63,6 +68,10 @@ def install_validated_parameters(
     finds the merged result (current values updated by the whole request, so x and y set together
     are checked together) invalid.
 
+    Beyond ``PARAMETER_SETS_PER_S`` (bursts of ``PARAMETER_SET_BURST``) per node a set is refused
+    at once, saying so (:mod:`ccc_common.rate_limit`): handling them shares the control loop's
+    executor.
+
     The descriptor ranges are enforced by rclpy before this runs, but with a relative tolerance
     of 1e-6 (``Node.PARAM_REL_TOL``: 1e12 + 1e6 passes a 1e12 bound), so each value is checked
     against its table entry exactly here too; ``validate`` adds what ranges cannot say (NaN,
@@ -71,11 +80,18 @@ def install_validated_parameters(
     watched = names(table)
     watched_set = set(watched)
     specs = by_name(table)
+    # one bucket per node, shared by its tables
+    limiter = node.__dict__.setdefault(
+        "_ccc_parameter_sets", TokenBucket(PARAMETER_SETS_PER_S, PARAMETER_SET_BURST)
+    )
 
     def on_set(params: list[Parameter]) -> SetParametersResult:
         relevant = [p for p in params if p.name in watched_set]
         if not relevant:
             return SetParametersResult(successful=True)
+        refusal = limiter.refusal("parameter sets")
+        if refusal:
+            return SetParametersResult(successful=False, reason=refusal)
         merged = parameter_values(node, watched)
         for p in relevant:
             merged[p.name] = p.value
