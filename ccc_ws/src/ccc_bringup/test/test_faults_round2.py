@@ -65,7 +65,7 @@ def suite():
 
 
 def wait_for_line(process, line: str, timeout: float, what: str) -> None:
-    """Wait for ``line`` in a process's output; the output's tail in the error when it does not come."""
+    """Wait for ``line`` in a process's output; its output's tail if it never comes."""
     try:
         wait_until(lambda: line in output_of(process), timeout, what)
     except TimeoutError as exc:
@@ -252,3 +252,30 @@ def test_a_parameter_storm_is_refused_beyond_the_stated_rate_and_the_loop_goes_o
         "the loop running on",
     )
     assert all(p.popen.poll() is None for p in processes)
+
+
+def test_a_refused_path_is_dropped_unread(suite):
+    """
+    Item 4: a restarted trajectory publisher's path (from the rest point) costs the loop nothing.
+
+    Each of its chunks is judged by its head (a few us) and dropped unread: no 2-4 ms decode per
+    chunk, no 18 ms first log call in the middle of the run.
+    """
+    env, client, arrays, processes = suite
+    time.sleep(3.0)  # on the circle, far from the path's start point
+    publisher = by_name(processes, "trajectory_publisher")[0]
+    publisher.popen.send_signal(signal.SIGINT)
+    publisher.popen.wait(10)
+    restarted = start_suite(env=env, echo=False, specs=spec("trajectory_publisher"))[0]
+    processes.append(restarted)
+    wait_for_line(restarted, "published path", 30.0, "the new path")
+    samples = int(output_of(restarted).split("published path line_circle: ")[1].split()[0])
+    chunks = -(-samples // 1000)  # chunk_size 1000, shipped
+    wait_until(
+        lambda: int(controller_status(arrays).get("unread_refused_chunks", 0)) == chunks,
+        15.0,
+        f"all {chunks} chunks of the refused path dropped unread",
+    )
+    status = controller_status(arrays)
+    assert int(status["refused_reference_jumps"]) == 1
+    assert int(status["refused_reference_chunks"]) == 0

@@ -7,6 +7,7 @@ from ccc_common.rate_limit import TokenBucket
 
 
 class FakeClock:
+
     def __init__(self) -> None:
         self.now = 100.0
 

@@ -60,6 +60,7 @@ from ccc_paths.reference_codec import (
     path_span_from_description,
     reference_from_cdr,
     reference_from_message,
+    reference_head_from_cdr,
 )
 
 
@@ -130,6 +131,7 @@ class ControllerNode(Node):
             "divergence_faults": 0,
             "refused_reference_jumps": 0,
             "driver_holds": 0,
+            "unread_refused_chunks": 0,
         }
         self.max_reference_jump = float(declared["max_reference_jump"])
         self._refused_paths: set[int] = set()
@@ -183,6 +185,12 @@ class ControllerNode(Node):
             1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         self._publish_config(values)
+        # the first log line of a process costs ~18 ms (rclpy looks its caller up through every
+        # module): paid here, not by the first warning in the middle of a run
+        self.get_logger().info(
+            f"ready at {self.control_rate:g} Hz ({'lockstep' if self.lockstep else 'real time'}):"
+            " waiting for ccc/reference and stage/position"
+        )
 
     # parameters -------------------------------------------------------------------------------
     def _validate(self, merged: Mapping[str, Any]) -> Optional[str]:
@@ -216,17 +224,25 @@ class ControllerNode(Node):
 
     # reference --------------------------------------------------------------------------------
     def _on_reference(self, data: bytes) -> None:
-        """A chunk, taken serialized: read from its bytes (``reference_from_cdr``), 2 ms not 35."""
+        """
+        A chunk, taken serialized: read from its bytes (``reference_from_cdr``), 2 ms not 35.
+
+        Its head (start time, first point: a few us) is read first: the chunks of a new path wait
+        unread until the path is judged by where it starts, and a refused path's are dropped
+        unread, so a restarted trajectory publisher costs the loop nothing.
+        """
         try:
-            decoded = reference_from_cdr(data)
-            if decoded is None:  # a layout the byte reader does not take: rclpy's objects
-                msg = deserialize_message(data, MultiDOFJointTrajectory)
-                decoded = Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg)
-            t0_ns, chunk = decoded
-            if not len(chunk):
+            head = reference_head_from_cdr(data)
+            if head is None:  # a layout the byte reader does not take: decoded whole, screened
+                t0_ns, chunk = self._decoded(data)
+                head, data = (t0_ns, (int(chunk.t_ns[0]), *chunk.position[0].tolist())
+                              if len(chunk) else None), chunk
+            t0_ns, start = head
+            if start is None:
                 return
-            for accepted in self._screen_new_path(t0_ns, chunk):
-                self.reference.insert(t0_ns, accepted)
+            for accepted in self._screen_new_path(t0_ns, start, data):
+                chunk = self._decoded(accepted)[1] if isinstance(accepted, bytes) else accepted
+                self.reference.insert(t0_ns, chunk)
         except (ValueError, OverflowError, RuntimeError) as exc:  # RuntimeError: rclpy's CDR
             self.counts["refused_reference_chunks"] += 1
             self.get_logger().error(
@@ -236,30 +252,42 @@ class ControllerNode(Node):
             return
         self._retry_pending()
 
-    def _screen_new_path(self, t0_ns: int, chunk: Any) -> list[Any]:
+    @staticmethod
+    def _decoded(data: bytes) -> tuple[int, Any]:
+        decoded = reference_from_cdr(data)
+        if decoded is None:  # a layout the byte reader does not take: rclpy's objects
+            msg = deserialize_message(data, MultiDOFJointTrajectory)
+            decoded = Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg)
+        return decoded
+
+    def _screen_new_path(
+        self, t0_ns: int, start: tuple[int, float, float], chunk: Any
+    ) -> list[Any]:
         """
         Return the chunks to insert: a new path that starts away from the stage is refused.
 
         A trajectory publisher restarted mid-run publishes its path again from the rest point:
         following it would swing the stage tens of um at once. A new path (new start time) is
-        judged by its first sample against the measured position; its other chunks wait for that.
+        judged by its first sample (``start``: t ns, x m, y m, from the chunk that holds it)
+        against the measured position; its other chunks wait for that, unread.
         """
         measured = self._last_measured
         if t0_ns == self.reference.t0_ns or measured is None:
             return [chunk]
         if t0_ns in self._refused_paths:
+            self.counts["unread_refused_chunks"] += 1
             return []
         waiting = self._new_path_chunks.setdefault(t0_ns, [])
         waiting.append(chunk)
-        first = next((c for c in waiting if c.t_ns[0] == t0_ns), None)
-        if first is None:
+        if start[0] != t0_ns:
             return []
         del self._new_path_chunks[t0_ns]
-        jump = float(np.hypot(*(first.position[0] - measured)))
+        jump = float(math.hypot(start[1] - measured[0], start[2] - measured[1]))
         if jump <= self.max_reference_jump:
             return waiting
         self._refused_paths.add(t0_ns)
         self.counts["refused_reference_jumps"] += 1
+        self.counts["unread_refused_chunks"] += len(waiting)
         self.get_logger().warning(
             f"refused a new path starting {jump * 1e6:.2f} um from the measured position (more "
             f"than max_reference_jump {self.max_reference_jump * 1e6:g} um): bring the stage to "
@@ -364,7 +392,7 @@ class ControllerNode(Node):
         return True
 
     def _on_guard_state(self, msg: String) -> None:
-        """The driver's guard changed state: a safe hold suspends the watchdog, bumplessly resumed."""
+        """The driver's guard changed: a safe hold suspends the watchdog, resumed bumplessly."""
         try:
             guard = guard_state.decode(msg.data)
         except ValueError as exc:

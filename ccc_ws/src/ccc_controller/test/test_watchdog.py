@@ -62,7 +62,8 @@ def test_a_stage_that_does_not_come_back_after_a_hold_is_named_as_such():
     watchdog = DivergenceWatchdog(20e-6, 50, reacquire_samples=300)
     watchdog.driver_held("fault: emergency stop (~/stop)")
     watchdog.driver_follows()
-    reasons = [watchdog.update(output((10.0, 10.0), True, 35e-6), U_MIN, U_MAX) for _ in range(300)]
+    saturated = output((10.0, 10.0), True, 35e-6)
+    reasons = [watchdog.update(saturated, U_MIN, U_MAX) for _ in range(300)]
     assert reasons[:-1] == [None] * 299
     assert reasons[-1].startswith("the stage did not come back within divergence_error")
     assert "fault: emergency stop (~/stop)" in reasons[-1]

@@ -208,6 +208,54 @@ def _aligned(offset: int, alignment: int) -> int:
     return offset + (-offset % alignment)
 
 
+def _points_start(body: memoryview) -> tuple[int, int, int]:
+    """(t0 ns, number of points, offset of the first point) of a chunk's CDR body."""
+    sec, nanosec = _STAMP.unpack_from(body, 0)
+    (length,) = _U32.unpack_from(body, 8)
+    offset = _aligned(12 + length, 4)
+    (names,) = _U32.unpack_from(body, offset)
+    offset += 4
+    for _ in range(names):
+        (length,) = _U32.unpack_from(body, offset)
+        offset = _aligned(offset + 4 + length, 4)
+    (n,) = _U32.unpack_from(body, offset)
+    return sec * NS_PER_S + nanosec, n, offset + 4
+
+
+def reference_head_from_cdr(
+    data: bytes,
+) -> Optional[tuple[int, Optional[tuple[int, float, float]]]]:
+    """
+    (t0 ns, the first point as (t ns, x m, y m), None for an empty chunk) of a serialized chunk.
+
+    A few microseconds, where decoding the whole chunk takes about 2 ms: enough to judge a new
+    path by where it starts, and to drop the chunks of a path already refused unread. None for
+    a layout :func:`reference_from_cdr` does not take either; ValueError for bytes that end early.
+    """
+    if data[:4] != _LITTLE_ENDIAN_CDR:
+        return None
+    body = memoryview(data)[4:]
+    try:
+        t0_ns, n, offset = _points_start(body)
+        if n == 0:
+            return t0_ns, None
+        offset = _aligned(offset, 4)
+        if _U32.unpack_from(body, offset)[0] != 1:
+            return None
+        offset = _aligned(offset + 4, 8)
+        x, y = _TRANSFORM.unpack_from(body, offset)[:2]
+        # the point's time_from_start follows its transforms, velocities and accelerations
+        offset += 56
+        for _ in range(2):
+            if _U32.unpack_from(body, offset)[0] != 1:
+                return None
+            offset = _aligned(offset + 4, 8) + 48
+        dsec, dnanosec = _STAMP.unpack_from(body, offset)
+    except struct.error:
+        raise ValueError(f"a chunk of {len(data)} bytes ends inside its points") from None
+    return t0_ns, (t0_ns + dsec * NS_PER_S + dnanosec, x, y)
+
+
 def reference_from_cdr(data: bytes) -> Optional[tuple[int, Reference]]:
     """
     (t0 ns, chunk) of a serialized ``/ccc/reference`` chunk, read straight from its CDR bytes.
@@ -225,17 +273,7 @@ def reference_from_cdr(data: bytes) -> Optional[tuple[int, Reference]]:
         return None
     body = memoryview(data)[4:]
     try:
-        sec, nanosec = _STAMP.unpack_from(body, 0)
-        (length,) = _U32.unpack_from(body, 8)
-        offset = _aligned(12 + length, 4)
-        (names,) = _U32.unpack_from(body, offset)
-        offset += 4
-        for _ in range(names):
-            (length,) = _U32.unpack_from(body, offset)
-            offset = _aligned(offset + 4 + length, 4)
-        (n,) = _U32.unpack_from(body, offset)
-        offset += 4
-        t0_ns = sec * NS_PER_S + nanosec
+        t0_ns, n, offset = _points_start(body)
         t_ns = np.empty(n, np.int64)
         values = np.empty((n, 9))
         for i in range(n):

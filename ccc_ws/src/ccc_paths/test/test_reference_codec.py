@@ -22,6 +22,7 @@ from ccc_paths.reference_codec import (
     reference_chunk_message,
     reference_from_cdr,
     reference_from_message,
+    reference_head_from_cdr,
 )
 
 T0_NS = 1_700_000_000_123_456_789
@@ -133,3 +134,27 @@ def test_the_byte_reader_leaves_other_layouts_to_rclpy_and_refuses_what_rclpy_wo
     empty.points = []
     t0_ns, chunk = reference_from_cdr(serialize_message(empty))
     assert t0_ns == T0_NS and len(chunk) == 0
+
+
+@pytest.mark.parametrize("frame_id, joints", [("stage", ["stage_xy"]), ("s/2", ["a", "bc"])])
+def test_the_head_reader_gives_the_start_time_and_first_point_of_the_whole_reader(
+    frame_id, joints
+):
+    ref = _reference()
+    later = ref.__class__(*(getattr(ref, name)[700:] for name in FIELDS))  # a later chunk
+    for chunk in (ref, later):
+        msg = reference_chunk_message(T0_NS, chunk, frame_id)
+        msg.joint_names = joints
+        data = serialize_message(msg)
+        t0_ns, full = reference_from_cdr(data)
+        assert reference_head_from_cdr(data) == (
+            t0_ns, (int(full.t_ns[0]), float(full.position[0, 0]), float(full.position[0, 1]))
+        )
+    empty = reference_chunk_message(T0_NS, ref, "stage")
+    empty.points = []
+    assert reference_head_from_cdr(serialize_message(empty)) == (T0_NS, None)
+    odd = reference_chunk_message(T0_NS, ref, "stage")
+    odd.points[0].velocities = []
+    assert reference_head_from_cdr(serialize_message(odd)) is None  # left to the full reader
+    with pytest.raises(ValueError, match="ends inside its points"):
+        reference_head_from_cdr(serialize_message(msg)[:40])

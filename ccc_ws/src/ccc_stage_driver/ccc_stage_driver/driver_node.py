@@ -666,7 +666,7 @@ class StageDriver(LifecycleNode):
             self._announce_guard_state()
 
     def _announce_guard_state(self) -> None:
-        """``stage/guard_state`` on a change: the controller must know when commands are not followed."""
+        """Send ``stage/guard_state``: the controller must know when commands are not followed."""
         guard = self.guard
         self._announced_state = guard.state
         self._guard_state_pub.publish(String(data=guard_state.encode(

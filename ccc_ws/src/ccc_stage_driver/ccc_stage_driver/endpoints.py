@@ -150,7 +150,7 @@ class CommanderWatch:
 
 
 def graph_endpoints(infos: Sequence[Any]) -> list[Endpoint]:
-    """rclpy's ``TopicEndpointInfo`` list as :class:`Endpoint` (GID bytes, full node name)."""
+    """Return rclpy's ``TopicEndpointInfo`` list as :class:`Endpoint` (GID bytes, node name)."""
     return [
         Endpoint(bytes(info.endpoint_gid), f"{info.node_namespace.rstrip('/')}/{info.node_name}")
         for info in infos
