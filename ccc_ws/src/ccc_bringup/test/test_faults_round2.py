@@ -279,3 +279,43 @@ def test_a_refused_path_is_dropped_unread(suite):
     status = controller_status(arrays)
     assert int(status["refused_reference_jumps"]) == 1
     assert int(status["refused_reference_chunks"]) == 0
+
+
+def ros2(env, *args: str, timeout: float = 60.0) -> str:
+    """
+    The real ``ros2`` command line (stdout and stderr together).
+
+    Without the daemon it discovers the graph anew each time, and on a loaded machine it may not
+    find the node in time ("Node not found"): asked again then, up to five times.
+    """
+    import subprocess
+
+    for _ in range(5):
+        done = subprocess.run(["ros2", *args], env=env, capture_output=True, text=True,
+                              timeout=timeout)
+        if "Node not found" not in done.stdout + done.stderr:
+            break
+    return done.stdout + done.stderr
+
+
+def test_an_empty_or_unknown_parameter_name_is_refused_naming_it(tmp_path):
+    """Item 10, through ``ros2 param set`` on all four nodes (the recorder included)."""
+    env = private_ros_env()
+    processes = start_suite(env=env, echo=False, record=str(tmp_path / "bag"))
+    try:
+        nodes = ["/bag_recorder", "/trajectory_publisher", "/ccc_controller", "/stage_driver"]
+        for node in nodes:
+            wait_until(
+                lambda: node in ros2(env, "node", "list", "--no-daemon", "--spin-time", "2"),
+                40.0, f"{node} in the graph",
+            )
+        for node in nodes:
+            empty = ros2(env, "param", "set", "--no-daemon", node, "", "1.0")
+            assert (f"Setting parameter failed: '' (an empty name) is not a parameter of {node}; "
+                    f"nothing changed (see: ros2 param list {node})") in empty, empty
+            unknown = ros2(env, "param", "set", "--no-daemon", node, "no_such_gain", "1.0")
+            assert f"'no_such_gain' is not a parameter of {node}" in unknown, unknown
+        listed = ros2(env, "param", "get", "--no-daemon", "/ccc_controller", "")
+        assert "Parameter not set" in listed, listed  # nothing was set under the empty name
+    finally:
+        stop_all(processes)

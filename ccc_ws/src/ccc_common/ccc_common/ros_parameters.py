@@ -11,6 +11,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -46,8 +47,45 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     return result
 
 
+class UndeclaredParameters(ParameterNotDeclaredException):
+    """A set naming parameters the node does not have, said with the names (and the node)."""
+
+    def __init__(self, node_name: str, unknown: Sequence[str]) -> None:
+        Exception.__init__(
+            self,
+            ", ".join(f"{name!r}" + ("" if name else " (an empty name)") for name in unknown)
+            + (" is not a parameter" if len(unknown) == 1 else " are not parameters")
+            + f" of {node_name}; nothing changed (see: ros2 param list {node_name})",
+        )
+
+
+def refuse_undeclared_by_name(node: Node) -> None:
+    """
+    Refuse a set of an undeclared parameter naming it, an empty name included.
+
+    rclpy's own check (``Node._check_undeclared_parameters``, Jazzy) tests ``any()`` of the
+    names, so an empty name (falsy) passes and is then set as a new parameter, and it exhausts
+    the generator before building its message: "Invalid access to undeclared parameter(s): []".
+    The parameter services turn the exception into ``successful=False`` with its text.
+    """
+
+    def check(parameter_list: list[Parameter]) -> None:
+        if not all(isinstance(parameter, Parameter) for parameter in parameter_list):
+            raise TypeError(f"parameter must be instance of type {Parameter!r}")
+        unknown = [p.name for p in parameter_list if p.name not in node._parameters]
+        if unknown and not node._allow_undeclared_parameters:
+            raise UndeclaredParameters(node.get_fully_qualified_name(), unknown)
+
+    node._check_undeclared_parameters = check  # type: ignore[method-assign]
+
+
 def declare_table(node: Node, table: ParameterTable) -> dict[str, Any]:
-    """Declare every parameter of ``table`` (parameter file or ``-p`` override values win)."""
+    """
+    Declare every parameter of ``table`` (parameter file or ``-p`` override values win).
+
+    The node also refuses sets of undeclared names by name (:func:`refuse_undeclared_by_name`).
+    """
+    refuse_undeclared_by_name(node)
     return {
         spec.name: node.declare_parameter(spec.name, spec.ros_default, descriptor(spec)).value
         for spec in table
