@@ -35,6 +35,7 @@ from ccc_bringup.suite import (
     ros_value,
     SUITE,
 )
+from ccc_common import topics
 
 
 OUTPUT_LINES_KEPT = 500
@@ -224,7 +225,11 @@ def suite_argument_parser(prog: str, description: str) -> argparse.ArgumentParse
 def suite_options(
     parser: argparse.ArgumentParser, args: argparse.Namespace
 ) -> tuple[dict[str, dict[str, Any]], list[NodeSpec]]:
-    """Check ``--set`` and ``--nodes``: the overrides per node and the chosen node specs."""
+    """Check ``--set``, ``--nodes``, ``--namespace``: the overrides per node and the node specs."""
+    problem = topics.namespace_problem(args.namespace)
+    if problem:
+        # one line, before any node starts (rcl would refuse it in every node, with tracebacks)
+        parser.exit(2, f"{parser.prog}: --namespace {args.namespace!r}: {problem}\n")
     try:
         overrides = parse_set(args.set)
     except ValueError as exc:

@@ -27,7 +27,11 @@ from ccc_common.config import node_parameters
 def _nodes(context):
     lockstep = LaunchConfiguration("lockstep").perform(context).lower() in ("1", "true", "yes")
     record = LaunchConfiguration("record").perform(context)
-    namespace = topics.normalize_namespace(LaunchConfiguration("namespace").perform(context))
+    given = LaunchConfiguration("namespace").perform(context)
+    problem = topics.namespace_problem(given)
+    if problem:  # launch says it in one line, before any node starts
+        raise ValueError(f"namespace:={given!r}: {problem}")
+    namespace = topics.normalize_namespace(given)
     # /clock is absolute (rclpy's time source): each suite gets its own, as in ccc_bringup
     remappings = [(topics.CLOCK, f"{namespace}{topics.CLOCK}")] if namespace else []
     actions = []

@@ -319,3 +319,36 @@ def test_an_empty_or_unknown_parameter_name_is_refused_naming_it(tmp_path):
         assert "Parameter not set" in listed, listed  # nothing was set under the empty name
     finally:
         stop_all(processes)
+
+
+@pytest.mark.parametrize("namespace", ["stage-2", "st age", "2stage", "a//b", "ns/../x", "a.b",
+                                       "\u00e9", "~x", "$x", "a" * 300])
+def test_an_invalid_namespace_is_refused_in_one_line_before_any_node_starts(namespace):
+    """Item 9, the pip-only launcher: exit 2, one line naming the rule, no node started."""
+    import subprocess
+
+    done = subprocess.run(
+        [sys.executable, "-m", "ccc_bringup.launcher", "--namespace", namespace],
+        env=private_ros_env(), capture_output=True, text=True, timeout=60,
+    )
+    lines = (done.stdout + done.stderr).strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, lines
+    assert lines[0].startswith(f"ccc_bringup: --namespace {namespace!r}: ")
+    assert "is not allowed" in lines[0] or "starts with a digit" in lines[0] or (
+        "too long" in lines[0]
+    )
+
+
+def test_an_invalid_namespace_of_the_launch_file_is_one_line():
+    """Item 9, ``ros2 launch ... namespace:=stage-2``: one ERROR line, no traceback, no node."""
+    import subprocess
+
+    done = subprocess.run(
+        ["ros2", "launch", "ccc_bringup", "ccc_suite.launch.py", "namespace:=stage-2"],
+        env=private_ros_env(), capture_output=True, text=True, timeout=120,
+    )
+    output = done.stdout + done.stderr
+    errors = [line for line in output.splitlines() if "[ERROR]" in line]
+    assert done.returncode == 1 and len(errors) == 1, output
+    assert "namespace:='stage-2': '-' is not allowed" in errors[0]
+    assert "Traceback" not in output and "process started" not in output, output

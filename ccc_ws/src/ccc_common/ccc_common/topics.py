@@ -12,6 +12,8 @@ name, so suites stay apart there.
 
 from __future__ import annotations
 
+from typing import Optional
+
 POSITION = "stage/position"
 TRUE_POSITION = "stage/true_position"
 COMMAND = "stage/command"
@@ -51,6 +53,39 @@ def normalize_namespace(namespace: str) -> str:
     """
     stripped = namespace.strip().strip("/")
     return "/" + stripped if stripped else ""
+
+
+#: The longest namespace a suite takes: ROS names are at most 247 characters (rmw's 255U - 8U) and
+#: the longest name the suite makes under it is 47 (/trajectory_publisher/set_parameters_atomically).
+MAX_NAMESPACE_LENGTH = 200
+
+
+def namespace_problem(namespace: str) -> Optional[str]:
+    """
+    Why ``namespace`` (as given: ``stage2``, ``/stage2``) cannot be a suite's namespace, else None.
+
+    rmw's rules (``rmw_validate_namespace``), said as a rule in one line: tokens of ASCII letters,
+    digits and ``_``, not starting with a digit, separated by single ``/``; plus the length that
+    leaves room for the suite's own names under it.
+    """
+    ns = normalize_namespace(namespace)
+    if not ns:
+        return None
+    tokens = ns[1:].split("/")
+    bad = next((c for c in ns if not (c.isascii() and (c.isalnum() or c in "_/"))), None)
+    if bad is not None:
+        return (f"{bad!r} is not allowed: a namespace is made of ASCII letters, digits and '_', "
+                "in names separated by '/'")
+    if any(not token for token in tokens):
+        return "'//' is not allowed: names in a namespace are separated by a single '/'"
+    starts = next((token for token in tokens if token[0].isdigit()), None)
+    if starts is not None:
+        return (f"the name {starts!r} starts with a digit: each name in a namespace starts with "
+                "a letter or '_'")
+    if len(ns) > MAX_NAMESPACE_LENGTH:
+        return (f"{len(ns)} characters is too long: at most {MAX_NAMESPACE_LENGTH}, so that the "
+                "suite's topic and service names under it stay within ROS's 247")
+    return None
 
 
 def resolve(name: str, namespace: str = "") -> str:
