@@ -55,8 +55,9 @@ def normalize_namespace(namespace: str) -> str:
     return "/" + stripped if stripped else ""
 
 
-#: The longest namespace a suite takes: ROS names are at most 247 characters (rmw's 255U - 8U) and
-#: the longest name the suite makes under it is 47 (/trajectory_publisher/set_parameters_atomically).
+#: The longest namespace a suite takes: ROS names are at most 247 characters (rmw's 255U - 8U),
+#: and the longest name the suite makes under it has 47:
+#: /trajectory_publisher/set_parameters_atomically.
 MAX_NAMESPACE_LENGTH = 200
 
 
