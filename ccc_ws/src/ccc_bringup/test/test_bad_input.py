@@ -198,6 +198,11 @@ def test_a_killed_driver_is_reported_by_the_controller():
         status = controller_status(arrays)
         assert "no stage/position sample" in status["message"]
         assert time.monotonic() - killed_at < 2.5
+        # and one line in the controller's log (issue #21), not one per report
+        controller = next(p for p in processes if p.name == "ccc_controller")
+        time.sleep(2.5)
+        lost = [line for line in controller.output if "no stage/position sample for" in line]
+        assert len(lost) == 1 and "[ERROR]" in lost[0], list(controller.output)[-10:]
     finally:
         stop_all(processes)
         client.close()

@@ -352,3 +352,50 @@ def test_an_invalid_namespace_of_the_launch_file_is_one_line():
     assert done.returncode == 1 and len(errors) == 1, output
     assert "namespace:='stage-2': '-' is not allowed" in errors[0]
     assert "Traceback" not in output and "process started" not in output, output
+
+
+def test_a_cut_bag_is_reported_with_the_messages_lost_and_ccc_reindex(tmp_path):
+    """Item 11: the end of a closed bag's MCAP file cut off (a copy interrupted, a full disk)."""
+    import re
+    import subprocess
+
+    from ccc_tools.bagio import open_bag
+
+    env = private_ros_env()
+    bag = tmp_path / "run"
+    client = GraphClient(env)
+    arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
+    processes = start_suite(env=env, echo=False, record=str(bag))
+    try:
+        wait_until(
+            lambda: controller_status(arrays).get("message") == "controlling", 40.0, "controlling"
+        )
+        time.sleep(8.0)  # well into the path's scored segments
+    finally:
+        stop_all(processes)
+        client.close()
+    mcap = next(bag.glob("*.mcap"))
+    with open(mcap, "r+b") as stream:
+        stream.truncate(int(mcap.stat().st_size * 0.85))
+    with open_bag(bag) as reader:
+        readable = reader.info.message_count
+
+    def report(*extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "ccc_tools.report", str(bag), "--out", str(tmp_path / "r"),
+             *extra], env=env, capture_output=True, text=True, timeout=300,
+        )
+
+    done = report()
+    assert done.returncode == 0, done.stderr
+    warned = re.search(r"ccc_report: .*: (\d+) of (\d+) messages that metadata.yaml lists are "
+                       r"not in the storage files \(their end is cut off\): lost; `ccc_reindex "
+                       + re.escape(str(bag)) + "`", done.stderr)
+    assert warned, done.stderr
+    lost, listed = int(warned.group(1)), int(warned.group(2))
+    assert lost > 0 and listed - lost == readable
+    reindexed = subprocess.run([sys.executable, "-m", "ccc_tools.reindex", str(bag)], env=env,
+                               capture_output=True, text=True, timeout=300)
+    assert reindexed.returncode == 0, reindexed.stderr
+    again = report()
+    assert again.returncode == 0 and "lost" not in again.stderr, again.stderr

@@ -148,6 +148,7 @@ class ControllerNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.measurement_timeout = float(declared["measurement_timeout"])
         self._last_sample_wall = 0.0
+        self._driver_lost_logged = False
         self._last_refusal_log = 0.0
 
         bus = intra_process
@@ -450,6 +451,9 @@ class ControllerNode(Node):
             name=f"{self.get_fully_qualified_name()}: law", hardware_id="ccc_controller"
         )
         silent_s = time.monotonic() - self._last_sample_wall if self._last_sample_wall else 0.0
+        if self._driver_lost_logged and silent_s <= self.measurement_timeout:
+            self._driver_lost_logged = False
+            self.get_logger().info("stage/position samples arrive again")
         if self.fault:
             status.level, status.message = DiagnosticStatus.ERROR, self.fault
         elif self.watchdog.held is not None:
@@ -460,6 +464,10 @@ class ControllerNode(Node):
             status.message = (
                 f"no stage/position sample for {silent_s:.1f} s: is the stage driver running?"
             )
+            if not self._driver_lost_logged:  # once per loss, in the log too
+                self._driver_lost_logged = True
+                log = self.get_logger().warning if self.lockstep else self.get_logger().error
+                log(status.message)
         elif self.counts["refused_reference_jumps"]:
             status.level = DiagnosticStatus.WARN
             status.message = "refused a new path that does not start where the stage is"

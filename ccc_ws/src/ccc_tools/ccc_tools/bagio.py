@@ -166,6 +166,8 @@ class BagInfo:
     metadata_version: Optional[int]
     topics: tuple[TopicInfo, ...]
     notes: tuple[str, ...]
+    #: messages metadata.yaml lists that the storage files do not hold (a cut-off end): lost
+    lost_messages: int = 0
 
     @property
     def message_count(self) -> int:
@@ -309,11 +311,12 @@ class BagReader:
         notes: list[str] = []
         version: Optional[int] = None
         metadata_hashes: dict[str, str] = {}
+        listed: dict[str, int] = {}
         if path.is_dir():
             metadata_file = path / "metadata.yaml"
             files: list[Path]
             if metadata_file.exists():
-                version, metadata_hashes = _read_metadata(metadata_file)
+                version, metadata_hashes, listed = _read_metadata(metadata_file)
                 try:
                     directory = DirectoryReader(path)
                     directory.open()
@@ -359,14 +362,24 @@ class BagReader:
         storages = sorted(
             {"mcap" if isinstance(s, McapReader) else "sqlite3" for s in self._storages}
         )
+        topics = self._topics(metadata_hashes)
+        readable = {topic.name: topic.message_count for topic in topics}
+        lost = sum(max(0, count - readable.get(name, 0)) for name, count in listed.items())
+        if lost:
+            notes.append(
+                f"{lost} of {sum(listed.values())} messages that metadata.yaml lists are not in "
+                f"the storage files (their end is cut off): lost; `ccc_reindex {path}` makes "
+                "the summary and metadata.yaml match what is there"
+            )
         return BagInfo(
             path=path,
             files=tuple(files),
             layout=layout,
             storage="+".join(storages),
             metadata_version=version,
-            topics=self._topics(metadata_hashes),
+            topics=topics,
             notes=tuple(notes),
+            lost_messages=lost,
         )
 
     def _open_storage_file(self, file: Path, notes: list[str]) -> StorageReader:
@@ -485,24 +498,35 @@ def _storage_files_in(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix in (".mcap", ".db3"))
 
 
-def _read_metadata(metadata_file: Path) -> tuple[Optional[int], dict[str, str]]:
+def _read_metadata(
+    metadata_file: Path,
+) -> tuple[Optional[int], dict[str, str], dict[str, int]]:
     """
-    (version, topic -> type_description_hash) of a ``metadata.yaml``.
+    (version, topic -> type_description_hash, topic -> message count listed) of a metadata.yaml.
 
-    (None, {}) where unreadable.
+    (None, {}, {}) where unreadable.
     """
     try:
         information = yaml.safe_load(metadata_file.read_text())["rosbag2_bagfile_information"]
         version = information.get("version")
+        entries = information.get("topics_with_message_count") or []
         hashes = {
             entry["topic_metadata"]["name"]: entry["topic_metadata"].get(
                 "type_description_hash", ""
             )
-            for entry in information.get("topics_with_message_count") or []
+            for entry in entries
         }
-    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
-        return None, {}
-    return (version if isinstance(version, int) else None), {k: v for k, v in hashes.items() if v}
+        listed = {
+            entry["topic_metadata"]["name"]: int(entry.get("message_count") or 0)
+            for entry in entries
+        }
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError):
+        return None, {}, {}
+    return (
+        (version if isinstance(version, int) else None),
+        {k: v for k, v in hashes.items() if v},
+        listed,
+    )
 
 
 def _one_line(error: BaseException) -> str:

@@ -127,6 +127,9 @@ class Run:
     series: RunSeries
     metrics: list[SegmentMetrics]
     notes: tuple[str, ...]
+    #: messages metadata.yaml lists that the bag does not hold, and what to say about it
+    lost_messages: int = 0
+    warnings: tuple[str, ...] = ()
 
     @property
     def overall(self) -> SegmentMetrics:
@@ -190,6 +193,7 @@ def load_run(bag: Union[str, Path], namespace: Optional[str] = None) -> Run:
         data = _collect(reader, bag, names)
         found = _found(reader)
         bag_notes = reader.info.notes
+        lost = reader.info.lost_messages
     if not data["positions"]:
         raise BagReadError(
             f"{bag}: no {names['position']} messages (found: {found}); {_what_to_record(names)}"
@@ -215,7 +219,11 @@ def load_run(bag: Union[str, Path], namespace: Optional[str] = None) -> Run:
         metrics = segment_metrics(series, scored)
     except ValueError as error:
         raise BagReadError(f"{bag}: cannot score the run ({error})") from None
-    return Run(bag, _bag_name(bag), label, source, geometry, series, metrics, tuple(notes))
+    warnings = tuple(note for note in bag_notes if "are not in the storage files" in note)
+    return Run(
+        bag, _bag_name(bag), label, source, geometry, series, metrics, tuple(notes),
+        lost_messages=lost, warnings=tuple(f"{bag}: {w}" for w in warnings),
+    )
 
 
 def _collect(reader: BagReader, bag: Path, names: dict[str, str]) -> dict[str, list[Any]]:
@@ -1004,6 +1012,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             failed = True
     if failed:
         return 1
+    for run in runs:
+        for warning in run.warnings:
+            print(f"ccc_report: {warning}", file=sys.stderr)
     report = write_report(runs, args.out, export_csv=args.csv, magnification=args.magnify)
     print(summary_table(runs))
     print(f"report: {report}")
