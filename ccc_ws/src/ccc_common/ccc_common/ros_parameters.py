@@ -11,10 +11,16 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ccc_common.parameter_table import by_name, names, ParameterSpec, ParameterTable
+from ccc_common.rate_limit import TokenBucket
+
+#: Parameter sets a node takes per second (and at once): ccc_common.rate_limit says why.
+PARAMETER_SETS_PER_S = 20.0
+PARAMETER_SET_BURST = 40.0
 
 Validator = Callable[[Mapping[str, Any]], Optional[str]]
 Applier = Callable[[Mapping[str, Any]], None]
@@ -41,8 +47,45 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     return result
 
 
+class UndeclaredParameters(ParameterNotDeclaredException):
+    """A set naming parameters the node does not have, said with the names (and the node)."""
+
+    def __init__(self, node_name: str, unknown: Sequence[str]) -> None:
+        Exception.__init__(
+            self,
+            ", ".join(f"{name!r}" + ("" if name else " (an empty name)") for name in unknown)
+            + (" is not a parameter" if len(unknown) == 1 else " are not parameters")
+            + f" of {node_name}; nothing changed (see: ros2 param list {node_name})",
+        )
+
+
+def refuse_undeclared_by_name(node: Node) -> None:
+    """
+    Refuse a set of an undeclared parameter naming it, an empty name included.
+
+    rclpy's own check (``Node._check_undeclared_parameters``, Jazzy) tests ``any()`` of the
+    names, so an empty name (falsy) passes and is then set as a new parameter, and it exhausts
+    the generator before building its message: "Invalid access to undeclared parameter(s): []".
+    The parameter services turn the exception into ``successful=False`` with its text.
+    """
+
+    def check(parameter_list: list[Parameter]) -> None:
+        if not all(isinstance(parameter, Parameter) for parameter in parameter_list):
+            raise TypeError(f"parameter must be instance of type {Parameter!r}")
+        unknown = [p.name for p in parameter_list if p.name not in node._parameters]
+        if unknown and not node._allow_undeclared_parameters:
+            raise UndeclaredParameters(node.get_fully_qualified_name(), unknown)
+
+    node._check_undeclared_parameters = check  # type: ignore[method-assign]
+
+
 def declare_table(node: Node, table: ParameterTable) -> dict[str, Any]:
-    """Declare every parameter of ``table`` (parameter file or ``-p`` override values win)."""
+    """
+    Declare every parameter of ``table`` (parameter file or ``-p`` override values win).
+
+    The node also refuses sets of undeclared names by name (:func:`refuse_undeclared_by_name`).
+    """
+    refuse_undeclared_by_name(node)
     return {
         spec.name: node.declare_parameter(spec.name, spec.ros_default, descriptor(spec)).value
         for spec in table
@@ -63,6 +106,10 @@ def install_validated_parameters(
     finds the merged result (current values updated by the whole request, so x and y set together
     are checked together) invalid.
 
+    Beyond ``PARAMETER_SETS_PER_S`` (bursts of ``PARAMETER_SET_BURST``) per node a set is refused
+    at once, saying so (:mod:`ccc_common.rate_limit`): handling them shares the control loop's
+    executor.
+
     The descriptor ranges are enforced by rclpy before this runs, but with a relative tolerance
     of 1e-6 (``Node.PARAM_REL_TOL``: 1e12 + 1e6 passes a 1e12 bound), so each value is checked
     against its table entry exactly here too; ``validate`` adds what ranges cannot say (NaN,
@@ -71,11 +118,18 @@ def install_validated_parameters(
     watched = names(table)
     watched_set = set(watched)
     specs = by_name(table)
+    # one bucket per node, shared by its tables
+    limiter = node.__dict__.setdefault(
+        "_ccc_parameter_sets", TokenBucket(PARAMETER_SETS_PER_S, PARAMETER_SET_BURST)
+    )
 
     def on_set(params: list[Parameter]) -> SetParametersResult:
         relevant = [p for p in params if p.name in watched_set]
         if not relevant:
             return SetParametersResult(successful=True)
+        refusal = limiter.refusal("parameter sets")
+        if refusal:
+            return SetParametersResult(successful=False, reason=refusal)
         merged = parameter_values(node, watched)
         for p in relevant:
             merged[p.name] = p.value

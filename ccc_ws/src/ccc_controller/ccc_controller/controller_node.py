@@ -34,7 +34,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from ccc_common import qos, topics
+from ccc_common import guard_state, qos, topics
 from ccc_common.intra_process import (
     create_publisher,
     create_subscription,
@@ -60,7 +60,13 @@ from ccc_paths.reference_codec import (
     path_span_from_description,
     reference_from_cdr,
     reference_from_message,
+    reference_head_from_cdr,
 )
+
+
+#: After the stage driver held its output safe, the stage has this long (s) to come back within
+#: divergence_error of the path before the watchdog says it did not (watchdog module docstring).
+REACQUIRE_TIME_S = 2.0
 
 
 def _plain(values: Mapping[str, Any]) -> dict[str, Any]:
@@ -124,6 +130,8 @@ class ControllerNode(Node):
             "refused_path_descriptions": 0,
             "divergence_faults": 0,
             "refused_reference_jumps": 0,
+            "driver_holds": 0,
+            "unread_refused_chunks": 0,
         }
         self.max_reference_jump = float(declared["max_reference_jump"])
         self._refused_paths: set[int] = set()
@@ -131,12 +139,16 @@ class ControllerNode(Node):
         self._last_measured: Optional[np.ndarray] = None
         self.position_limit = float(declared["position_limit"])
         self.watchdog = DivergenceWatchdog(
-            declared["divergence_error"], round(declared["saturation_time"] * self.control_rate)
+            declared["divergence_error"],
+            round(declared["saturation_time"] * self.control_rate),
+            round(REACQUIRE_TIME_S * self.control_rate),
         )
         self.fault: Optional[str] = None
+        self._driver_holds_seen: Optional[int] = None
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.measurement_timeout = float(declared["measurement_timeout"])
         self._last_sample_wall = 0.0
+        self._driver_lost_logged = False
         self._last_refusal_log = 0.0
 
         bus = intra_process
@@ -160,6 +172,7 @@ class ControllerNode(Node):
         self.create_subscription(
             String, topics.PATH_DESCRIPTION, self._on_description, qos.LATCHED
         )
+        self.create_subscription(String, topics.GUARD_STATE, self._on_guard_state, qos.LATCHED)
         create_subscription(
             self,
             bus,
@@ -173,6 +186,12 @@ class ControllerNode(Node):
             1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         self._publish_config(values)
+        # the first log line of a process costs ~18 ms (rclpy looks its caller up through every
+        # module): paid here, not by the first warning in the middle of a run
+        self.get_logger().info(
+            f"ready at {self.control_rate:g} Hz ({'lockstep' if self.lockstep else 'real time'}):"
+            " waiting for ccc/reference and stage/position"
+        )
 
     # parameters -------------------------------------------------------------------------------
     def _validate(self, merged: Mapping[str, Any]) -> Optional[str]:
@@ -206,17 +225,25 @@ class ControllerNode(Node):
 
     # reference --------------------------------------------------------------------------------
     def _on_reference(self, data: bytes) -> None:
-        """A chunk, taken serialized: read from its bytes (``reference_from_cdr``), 2 ms not 35."""
+        """
+        A chunk, taken serialized: read from its bytes (``reference_from_cdr``), 2 ms not 35.
+
+        Its head (start time, first point: a few us) is read first: the chunks of a new path wait
+        unread until the path is judged by where it starts, and a refused path's are dropped
+        unread, so a restarted trajectory publisher costs the loop nothing.
+        """
         try:
-            decoded = reference_from_cdr(data)
-            if decoded is None:  # a layout the byte reader does not take: rclpy's objects
-                msg = deserialize_message(data, MultiDOFJointTrajectory)
-                decoded = Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg)
-            t0_ns, chunk = decoded
-            if not len(chunk):
+            head = reference_head_from_cdr(data)
+            if head is None:  # a layout the byte reader does not take: decoded whole, screened
+                t0_ns, chunk = self._decoded(data)
+                head, data = (t0_ns, (int(chunk.t_ns[0]), *chunk.position[0].tolist())
+                              if len(chunk) else None), chunk
+            t0_ns, start = head
+            if start is None:
                 return
-            for accepted in self._screen_new_path(t0_ns, chunk):
-                self.reference.insert(t0_ns, accepted)
+            for accepted in self._screen_new_path(t0_ns, start, data):
+                chunk = self._decoded(accepted)[1] if isinstance(accepted, bytes) else accepted
+                self.reference.insert(t0_ns, chunk)
         except (ValueError, OverflowError, RuntimeError) as exc:  # RuntimeError: rclpy's CDR
             self.counts["refused_reference_chunks"] += 1
             self.get_logger().error(
@@ -226,30 +253,42 @@ class ControllerNode(Node):
             return
         self._retry_pending()
 
-    def _screen_new_path(self, t0_ns: int, chunk: Any) -> list[Any]:
+    @staticmethod
+    def _decoded(data: bytes) -> tuple[int, Any]:
+        decoded = reference_from_cdr(data)
+        if decoded is None:  # a layout the byte reader does not take: rclpy's objects
+            msg = deserialize_message(data, MultiDOFJointTrajectory)
+            decoded = Time.from_msg(msg.header.stamp).nanoseconds, reference_from_message(msg)
+        return decoded
+
+    def _screen_new_path(
+        self, t0_ns: int, start: tuple[int, float, float], chunk: Any
+    ) -> list[Any]:
         """
         Return the chunks to insert: a new path that starts away from the stage is refused.
 
         A trajectory publisher restarted mid-run publishes its path again from the rest point:
         following it would swing the stage tens of um at once. A new path (new start time) is
-        judged by its first sample against the measured position; its other chunks wait for that.
+        judged by its first sample (``start``: t ns, x m, y m, from the chunk that holds it)
+        against the measured position; its other chunks wait for that, unread.
         """
         measured = self._last_measured
         if t0_ns == self.reference.t0_ns or measured is None:
             return [chunk]
         if t0_ns in self._refused_paths:
+            self.counts["unread_refused_chunks"] += 1
             return []
         waiting = self._new_path_chunks.setdefault(t0_ns, [])
         waiting.append(chunk)
-        first = next((c for c in waiting if c.t_ns[0] == t0_ns), None)
-        if first is None:
+        if start[0] != t0_ns:
             return []
         del self._new_path_chunks[t0_ns]
-        jump = float(np.hypot(*(first.position[0] - measured)))
+        jump = float(math.hypot(start[1] - measured[0], start[2] - measured[1]))
         if jump <= self.max_reference_jump:
             return waiting
         self._refused_paths.add(t0_ns)
         self.counts["refused_reference_jumps"] += 1
+        self.counts["unread_refused_chunks"] += len(waiting)
         self.get_logger().warning(
             f"refused a new path starting {jump * 1e6:.2f} um from the measured position (more "
             f"than max_reference_jump {self.max_reference_jump * 1e6:g} um): bring the stage to "
@@ -353,6 +392,37 @@ class ControllerNode(Node):
         self._publish_diagnostics()
         return True
 
+    def _on_guard_state(self, msg: String) -> None:
+        """The driver's guard changed: a safe hold suspends the watchdog, resumed bumplessly."""
+        try:
+            guard = guard_state.decode(msg.data)
+        except ValueError as exc:
+            self.get_logger().error(f"ignored stage/guard_state: {exc}")
+            return
+        cause = guard.state + (f": {guard.reason}" if guard.reason else "")
+        missed = self._driver_holds_seen is not None and guard.holds > self._driver_holds_seen
+        self._driver_holds_seen = guard.holds
+        if guard.holding:
+            if self.watchdog.held is None:
+                self.get_logger().warning(
+                    f"the stage driver holds its output safe ({cause}): the stage does not follow"
+                    " the commands, the divergence watchdog waits; "
+                    + ("~/reset the stage driver once the cause is gone (the controller needs "
+                       "no reset)" if guard.state == "fault" else "it resumes when commands do")
+                )
+            self.watchdog.driver_held(cause)
+        elif self.watchdog.held is not None or missed:
+            if self.watchdog.held is None:  # the hold began and ended while this was not listening
+                self.watchdog.driver_held("a hold this controller did not see begin")
+            # bumpless: the law goes on from the output the driver slews from
+            self.law.reset(np.clip(guard.output, self.law.config.u_min, self.law.config.u_max))
+            self.watchdog.driver_follows()
+            self.counts["driver_holds"] += 1
+            self.get_logger().info(
+                f"the stage driver follows again ({guard.state}) from {list(guard.output)} V: the "
+                "law restarts from that output"
+            )
+
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self.fault:
             response.success, response.message = False, "no fault is latched"
@@ -381,13 +451,23 @@ class ControllerNode(Node):
             name=f"{self.get_fully_qualified_name()}: law", hardware_id="ccc_controller"
         )
         silent_s = time.monotonic() - self._last_sample_wall if self._last_sample_wall else 0.0
+        if self._driver_lost_logged and silent_s <= self.measurement_timeout:
+            self._driver_lost_logged = False
+            self.get_logger().info("stage/position samples arrive again")
         if self.fault:
             status.level, status.message = DiagnosticStatus.ERROR, self.fault
+        elif self.watchdog.held is not None:
+            status.level = DiagnosticStatus.WARN
+            status.message = f"the stage driver holds its output safe ({self.watchdog.held})"
         elif silent_s > self.measurement_timeout:
             status.level = DiagnosticStatus.WARN if self.lockstep else DiagnosticStatus.ERROR
             status.message = (
                 f"no stage/position sample for {silent_s:.1f} s: is the stage driver running?"
             )
+            if not self._driver_lost_logged:  # once per loss, in the log too
+                self._driver_lost_logged = True
+                log = self.get_logger().warning if self.lockstep else self.get_logger().error
+                log(status.message)
         elif self.counts["refused_reference_jumps"]:
             status.level = DiagnosticStatus.WARN
             status.message = "refused a new path that does not start where the stage is"
