@@ -13,6 +13,10 @@ the driver to the controller costs a Python call instead of a DDS delivery
     ccc_container --lockstep --record out/bag      # plus the recorder, in the same process
     ccc_container --nodes ccc_controller,trajectory_publisher   # the driver runs elsewhere
     ccc_container --no-intra-process               # every delivery through DDS (to compare)
+    ccc_container --set stage_driver:realtime_priority:=80   # the process at SCHED_FIFO 80
+
+One process has one real-time policy (:mod:`ccc_common.realtime`): the stage driver's parameters,
+or the controller's where no driver is composed, applied before any node starts.
 
 ``ros2 launch ccc_bringup ccc_suite.launch.py composition:=true`` runs it on a full install.
 """
@@ -65,9 +69,7 @@ def compose(
             arguments = recorder_arguments(record, namespace=namespace)
             nodes.append(recorder(intra_process=bus, cli_args=arguments, **options))
         for spec in specs:
-            node_overrides = dict(lockstep_overrides(spec)) if lockstep else {}
-            node_overrides.update((overrides or {}).get(spec.executable, {}))
-            arguments = ros_arguments(spec, node_overrides, namespace)
+            arguments = node_arguments(spec, lockstep, overrides, namespace)
             cls = node_class(spec.module, spec.node_class)
             if spec.executable == "stage_driver" and nodes:
                 # let the others take the latched path first: the controller's conversion of
@@ -80,6 +82,36 @@ def compose(
             node.destroy_node()
         raise
     return nodes, bus
+
+
+def node_arguments(
+    spec: NodeSpec,
+    lockstep: bool,
+    overrides: Optional[Mapping[str, Mapping[str, Any]]],
+    namespace: str,
+) -> list[str]:
+    """The ``--ros-args`` one composed node gets (its parameter file, the overrides)."""
+    node_overrides = dict(lockstep_overrides(spec)) if lockstep else {}
+    node_overrides.update((overrides or {}).get(spec.executable, {}))
+    return ros_arguments(spec, node_overrides, namespace)
+
+
+#: Whose real-time parameters hold for the process, in this order.
+POLICY_OWNERS = ("stage_driver", "ccc_controller")
+
+
+def policy_source(
+    specs: Sequence[NodeSpec],
+    lockstep: bool,
+    overrides: Optional[Mapping[str, Mapping[str, Any]]],
+    namespace: str,
+) -> Optional[tuple[list[str], str]]:
+    """(arguments, node name) of the node whose real-time policy the process takes, if any."""
+    composed = {spec.executable: spec for spec in specs}
+    for owner in POLICY_OWNERS:
+        if owner in composed:
+            return node_arguments(composed[owner], lockstep, overrides, namespace), owner
+    return None
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -104,7 +136,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             not args.no_intra_process,
         )
 
-    return run_nodes(create, ros_args, name="ccc_container")
+    policy_from = policy_source(specs, args.lockstep, overrides, args.namespace)
+    return run_nodes(create, ros_args, name="ccc_container", policy_from=policy_from)
 
 
 if __name__ == "__main__":

@@ -16,30 +16,40 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from ccc_common import realtime
 from ccc_common.intra_process import IntraProcessBus
+from ccc_common.ros_arguments import node_overrides
 
 
 def run(
     node_factory: Callable[[], Node],
     args: Optional[list[str]] = None,
     name: str = "node",
+    realtime_loop: bool = False,
 ) -> int:
     """
     Init, spin one node until Ctrl-C or external shutdown, always clean up.
 
+    ``realtime_loop``: the node runs the loop and declares :data:`ccc_common.realtime
+    .REALTIME_TABLE`; its policy is read from its arguments and applied before rclpy starts.
     Returns the process exit code: 1 when the node cannot start because of its parameters (the
     reason in one line on stderr, no traceback), else 0.
     """
-    return run_nodes(lambda: ([node_factory()], None), args, name=name)
+    policy_from = (sys.argv if args is None else args, name) if realtime_loop else None
+    return run_nodes(lambda: ([node_factory()], None), args, name=name, policy_from=policy_from)
 
 
 def run_nodes(
     create: Callable[[], tuple[Sequence[Node], Optional[IntraProcessBus]]],
     args: Optional[Sequence[str]] = None,
     name: str = "node",
+    policy_from: Optional[tuple[Sequence[str], str]] = None,
 ) -> int:
     """
     :func:`run` for the nodes of one process (``ccc_container``), destroyed in reverse order.
+
+    ``policy_from``: (the arguments, the node name) whose real-time parameters hold for the
+    process (:func:`start_policy`), applied before rclpy creates a thread.
 
     SIGINT and SIGTERM only ask the spin loop to stop: with rclpy's handlers (or Python's
     KeyboardInterrupt) the signal lands inside whatever callback runs, which the EventsExecutor
@@ -48,6 +58,11 @@ def run_nodes(
     are destroyed while the context is still valid (the driver ramps to its safe value, the
     recorder closes its bag), then rclpy shuts down.
     """
+    try:
+        outcome = start_policy(*policy_from) if policy_from else None
+    except ValueError as error:
+        print(f"{name}: {error}", file=sys.stderr)
+        return 1
     rclpy.init(
         args=None if args is None else list(args),
         signal_handler_options=SignalHandlerOptions.NO,
@@ -63,7 +78,17 @@ def run_nodes(
         except (ValueError, ParameterException) as error:
             print(f"{name}: {error}", file=sys.stderr)
             return 1
-        spin_nodes(nodes, bus, until=stop.is_set)
+        fifo = bool(outcome and outcome.fifo)
+        if outcome is not None and nodes:
+            outcome = _report_policy(nodes, outcome, policy_from[1])  # type: ignore[index]
+            fifo = outcome.fifo
+        spin_nodes(
+            nodes,
+            bus,
+            until=stop.is_set,
+            spin_window_ns=realtime.spin_window_ns(fifo),
+            collector=realtime.PROCESS_COLLECTOR,
+        )
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -72,7 +97,78 @@ def run_nodes(
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if realtime.PROCESS_COLLECTOR is not None:
+            realtime.PROCESS_COLLECTOR.deactivate()
+            realtime.PROCESS_COLLECTOR = None
     return 0
+
+
+def start_policy(argv: Sequence[str], node_name: str) -> realtime.PolicyOutcome:
+    """
+    Read ``node_name``'s real-time parameters from ``argv`` and apply them to this thread.
+
+    Before rclpy starts: every thread created later (the executor's, Fast DDS's) inherits the
+    priority and the affinity. The deferred collector is created here and activated once the
+    nodes exist (:func:`spin_nodes`). ValueError: a parameter the table refuses.
+    """
+    values = node_overrides(argv, node_name)
+    policy = realtime.policy_from_parameters(values)
+    outcome = realtime.apply_policy(policy, lockstep=realtime.is_lockstep(values))
+    realtime.PROCESS_OUTCOME = outcome
+    if policy.gc_policy == "deferred":
+        realtime.PROCESS_COLLECTOR = realtime.DeferredCollector()
+    return outcome
+
+
+def _report_policy(
+    nodes: Sequence[Node], outcome: realtime.PolicyOutcome, owner: str
+) -> realtime.PolicyOutcome:
+    """
+    Log the policy in force, each refusal and the threads; check it against the declared values.
+
+    A loop node whose declared policy differs from the one read before start-up (a source the
+    early reading did not see) is said in one line; if the process had none, the declared one is
+    applied now to every running thread (:func:`ccc_common.realtime.apply_to_threads`).
+    """
+    from ccc_common.ros_parameters import parameter_values
+
+    logger = nodes[-1].get_logger()
+    for node in nodes:
+        if not node.has_parameter("realtime_priority"):
+            continue
+        declared = realtime.policy_from_parameters(
+            parameter_values(node, realtime.REALTIME_PARAMETERS)
+        )
+        if declared == outcome.asked:
+            continue
+        if outcome.asked.off and node.get_name() == owner:
+            lockstep = realtime.is_lockstep(
+                {"use_sim_time": node.get_parameter("use_sim_time").value,
+                 "mode": node.get_parameter("mode").value if node.has_parameter("mode") else ""}
+            )
+            earlier = outcome.earlier_threads
+            outcome = realtime.apply_policy(declared, lockstep=lockstep)
+            realtime.apply_to_threads(outcome, skip=earlier)
+            outcome.earlier_threads = earlier
+            realtime.PROCESS_OUTCOME = outcome
+            if declared.gc_policy == "deferred" and realtime.PROCESS_COLLECTOR is None:
+                realtime.PROCESS_COLLECTOR = realtime.DeferredCollector()
+            logger.warning(
+                f"{node.get_name()}: its real-time parameters were not on the command line, so "
+                "they were applied after start-up, to the threads then running"
+            )
+        else:
+            logger.warning(
+                f"{node.get_name()}: real-time parameters ({declared.describe()}) differ from "
+                f"the process's ({outcome.asked.describe()}, {owner}'s): one process, one "
+                "policy; set the same on both"
+            )
+    if not outcome.asked.off:
+        logger.info(outcome.summary())
+        for problem in outcome.problems:
+            logger.warning(problem)
+        logger.info(realtime.threads_line(realtime.thread_report(), outcome.earlier_threads))
+    return outcome
 
 
 def spin_events(node: Node) -> None:
@@ -125,18 +221,19 @@ def spin_ready(executor: Any) -> None:
     executor.spin_until_future_complete(executor.create_task(_nothing), timeout_sec=1.0)
 
 
-def _serve_deadlines(timed: Sequence[Any]) -> Optional[int]:
+def _serve_deadlines(timed: Sequence[Any], spin_window_ns: int = EARLY_WAKE_NS) -> Optional[int]:
     """
     Run the deadline work that is due (one tick per node); return the earliest next deadline.
 
-    Within :data:`EARLY_WAKE_NS` of a deadline the clock is polled: the executor's wait overshoots.
+    Within ``spin_window_ns`` of a deadline the clock is polled (the executor's wait overshoots);
+    never longer, so a SCHED_FIFO loop spins at most that long per tick.
     """
     earliest: Optional[int] = None
     for node in timed:
         deadline = node.next_deadline_ns()
         if deadline is None:
             continue
-        if deadline - time.monotonic_ns() <= EARLY_WAKE_NS:
+        if deadline - time.monotonic_ns() <= spin_window_ns:
             while time.monotonic_ns() < deadline:
                 pass
             node.on_deadline(time.monotonic_ns())
@@ -190,6 +287,8 @@ def spin_nodes(
     nodes: Sequence[Node],
     bus: Optional[IntraProcessBus] = None,
     until: Optional[Callable[[], bool]] = None,
+    spin_window_ns: int = EARLY_WAKE_NS,
+    collector: Optional[realtime.DeferredCollector] = None,
 ) -> None:
     """
     Spin nodes of one process with one EventsExecutor, the intra-process bus and deadlines.
@@ -200,7 +299,10 @@ def spin_nodes(
     for a bounded slice, then let the executor take one DDS event, waiting at most until the next
     deadline (or, in a composed lockstep loop, every ready event: :func:`spin_ready`).
     ``EventsExecutor.spin()`` without a timeout hangs in the PyPI wheels (100 % CPU, no callbacks),
-    so it spins in bounded slices.
+    so it spins in bounded slices. ``spin_window_ns``: how long before a deadline the clock is
+    polled instead of waited on (:func:`ccc_common.realtime.spin_window_ns`). Under
+    ``gc_policy: deferred`` the ``collector`` is activated here and runs in the time before a
+    deadline that is left after the wait's margin (or between events where nothing is timed).
     """
     from rclpy.experimental import EventsExecutor
 
@@ -212,25 +314,32 @@ def spin_nodes(
         reduce_timer_slack()
     latched = latched_subscriptions(nodes)
     next_sweep = time.monotonic() + LATCHED_SWEEP_PERIOD_S
+    if collector is not None and not collector.active:
+        collector.activate()
     try:
         context = nodes[0].context if nodes else None
         while (context.ok() if context else rclpy.ok()) and not (until and until()):
             if latched and time.monotonic() > next_sweep:
                 next_sweep = time.monotonic() + LATCHED_SWEEP_PERIOD_S
                 take_unread(latched)
-            next_deadline = _serve_deadlines(timed)
+            next_deadline = _serve_deadlines(timed, spin_window_ns)
             drained = bus is not None and bus.pending()
             if drained:
                 bus.drain()  # type: ignore[union-attr]
             if drained and next_deadline is None:
                 spin_ready(executor)  # a composed lockstep loop: every DDS event that is ready
+                if collector is not None:
+                    collector.in_slack(None)
                 continue
             if bus is not None and bus.pending():
                 timeout_s = 0.0  # the drain's time slice ran out: come back at once
             elif next_deadline is None:
                 timeout_s = 0.1
             else:
-                timeout_s = max(0.0, (next_deadline - time.monotonic_ns() - EARLY_WAKE_NS) / 1e9)
+                timeout_s = max(0.0, (next_deadline - time.monotonic_ns() - spin_window_ns) / 1e9)
+            if collector is not None and timeout_s > 0.0:
+                if collector.in_slack(None if next_deadline is None else round(timeout_s * 1e9)):
+                    continue  # the wait is shorter now: compute it again
             # one event per call while deadlines run: a slow callback (taking a 1000-sample
             # reference chunk costs ~37 ms of message conversion) delays one tick, not every
             # queued callback at once

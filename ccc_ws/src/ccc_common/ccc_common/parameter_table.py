@@ -21,7 +21,9 @@ from dataclasses import dataclass
 import math
 from typing import Any, Optional, Union
 
-ParameterValue = Union[bool, int, float, str, tuple[str, ...], tuple[float, ...]]
+ParameterValue = Union[
+    bool, int, float, str, tuple[str, ...], tuple[float, ...], tuple[int, ...]
+]
 
 #: Parameters every rclpy node has, accepted in a parameter file beside a node's own.
 BUILTIN_PARAMETERS = ("use_sim_time",)
@@ -33,7 +35,10 @@ class ParameterSpec:
     One ROS parameter.
 
     ``default`` fixes the type (bool, int, float, str, a non-empty tuple of str: a string array,
-    or a non-empty tuple of float: a double array).
+    or a non-empty tuple of float: a double array). ``integers``: an integer array, whose
+    default may be empty (``low``/``high`` bound each element). rclpy types an empty list as a
+    byte array, so such a parameter is declared with dynamic typing (read-only ones only) and its
+    type is checked here; a parameter file's ``[]`` reaches rclpy as "not set": also empty.
     """
 
     name: str
@@ -44,11 +49,18 @@ class ParameterSpec:
     high: Optional[float] = None
     read_only: bool = False
     choices: tuple[str, ...] = ()
+    integers: bool = False
 
     def __post_init__(self) -> None:
         if (self.low is None) != (self.high is None):
             raise ValueError(f"{self.name}: give both ends of the range or neither")
-        numeric = isinstance(self.default, (int, float)) and not isinstance(self.default, bool)
+        if self.integers and not (
+            isinstance(self.default, tuple) and _all_integers(self.default) and self.read_only
+        ):
+            raise ValueError(f"{self.name}: an integer array needs a tuple of int, read-only")
+        numeric = self.integers or (
+            isinstance(self.default, (int, float)) and not isinstance(self.default, bool)
+        )
         if self.low is not None and not numeric:
             raise ValueError(f"{self.name}: a range needs a numeric default")
         if self.choices and self.default not in self.choices:
@@ -56,6 +68,8 @@ class ParameterSpec:
 
     @property
     def type_name(self) -> str:
+        if self.integers:
+            return "integer array"
         if _is_double_array(self.default):
             return "double array"
         return "string array" if isinstance(self.default, tuple) else type(self.default).__name__
@@ -72,6 +86,8 @@ class ParameterSpec:
 
     def problem(self, value: Any) -> Optional[str]:
         """Why ``value`` cannot be this parameter (type, range, choices, finiteness), else None."""
+        if self.integers:
+            return self._integers_problem(value)
         if not same_type(self.default, value):
             return f"{self.name}={value!r}: must be a {self.type_name}"
         if isinstance(value, float) and not math.isfinite(value):
@@ -83,6 +99,20 @@ class ParameterSpec:
             return f"{self.name}={value!r}: outside [{low}, {high}] {self.unit}".rstrip()
         if self.choices and value not in self.choices:
             return f"{self.name}={value!r}: use one of {', '.join(self.choices)}"
+        return None
+
+    def _integers_problem(self, value: Any) -> Optional[str]:
+        if value is None:  # a parameter file's [] as rclpy reads it
+            return None
+        if not isinstance(value, (list, tuple, array.array)) or not _all_integers(value):
+            return f"{self.name}={value!r}: must be a list of integers, e.g. [1] or []"
+        if self.low is not None and self.high is not None:
+            outside = [item for item in value if not self.low <= item <= self.high]
+            if outside:
+                return (
+                    f"{self.name}={list(value)!r}: {outside} outside [{int(self.low)}, "
+                    f"{int(self.high)}]"
+                )
         return None
 
 
@@ -105,6 +135,10 @@ def same_type(default: ParameterValue, value: Any) -> bool:
     if isinstance(default, tuple):
         return isinstance(value, (list, tuple)) and all(isinstance(item, str) for item in value)
     return isinstance(value, type(default))
+
+
+def _all_integers(values: Iterable[Any]) -> bool:
+    return all(isinstance(item, int) and not isinstance(item, bool) for item in values)
 
 
 def _is_double_array(default: ParameterValue) -> bool:
@@ -171,7 +205,9 @@ def with_defaults(table: ParameterTable, values: Mapping[str, Any], node: str) -
     for spec in (
         table
     ):  # as rclpy does on load: a YAML integer where a double is declared becomes a double
-        if isinstance(spec.default, float):
+        if spec.integers:
+            merged[spec.name] = tuple(merged[spec.name] or ())
+        elif isinstance(spec.default, float):
             merged[spec.name] = float(merged[spec.name])
         elif _is_double_array(spec.default):
             merged[spec.name] = tuple(float(item) for item in merged[spec.name])
@@ -210,6 +246,8 @@ def _markdown_value(value: ParameterValue) -> str:
         return f'`"{value}"`' if value == "" else f"`{value}`"
     if _is_double_array(value):
         return "`[" + ", ".join(f"{item:g}" for item in value) + "]`"  # type: ignore[str-format]
+    if isinstance(value, tuple) and _all_integers(value):
+        return "`[" + ", ".join(str(item) for item in value) + "]`"
     if isinstance(value, tuple):
         return "`[" + ", ".join(value) + "]`"  # type: ignore[arg-type]
     return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"

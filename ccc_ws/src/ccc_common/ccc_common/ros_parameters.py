@@ -27,6 +27,13 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     Any value inside), read-only.
     """
     result = ParameterDescriptor(description=spec.full_description, read_only=spec.read_only)
+    if spec.integers:  # see ParameterSpec: an empty list has no type in rclpy
+        result.dynamic_typing = True
+        if spec.low is not None:
+            result.additional_constraints = (
+                f"a list of integers, each in [{int(spec.low)}, {int(spec.high)}]"
+            )
+        return result
     if spec.choices:
         result.additional_constraints = "one of: " + ", ".join(spec.choices)
     if spec.low is not None and spec.high is not None:
@@ -42,11 +49,22 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
 
 
 def declare_table(node: Node, table: ParameterTable) -> dict[str, Any]:
-    """Declare every parameter of ``table`` (parameter file or ``-p`` override values win)."""
-    return {
-        spec.name: node.declare_parameter(spec.name, spec.ros_default, descriptor(spec)).value
-        for spec in table
-    }
+    """
+    Declare every parameter of ``table`` (parameter file or ``-p`` override values win).
+
+    An integer array (dynamically typed, :class:`ParameterSpec`) is checked here: a wrong type
+    is a ValueError naming it, and an empty one is ``()`` whatever rclpy made of it.
+    """
+    values = {}
+    for spec in table:
+        value = node.declare_parameter(spec.name, spec.ros_default, descriptor(spec)).value
+        if spec.integers:
+            problem = spec.problem(value)
+            if problem:
+                raise ValueError(f"invalid {node.get_name()} parameter: {problem}")
+            value = tuple(value or ())
+        values[spec.name] = value
+    return values
 
 
 def parameter_values(node: Node, parameter_names: Sequence[str]) -> dict[str, Any]:

@@ -413,7 +413,7 @@ class ControllerNode(Node):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    return run(ControllerNode, args, name=NODE_NAME)
+    return run(ControllerNode, args, name=NODE_NAME, realtime_loop=True)
 
 
 if __name__ == "__main__":

@@ -42,6 +42,7 @@ from ccc_common.parameter_table import (
     same_type,
 )
 from ccc_common.parameter_table import with_defaults as table_with_defaults
+from ccc_common.realtime import REALTIME_TABLE
 from ccc_controller.contour import ESTIMATORS
 from ccc_controller.hysteresis import HYSTERESIS_INITIAL_STATES
 from ccc_controller.law import ANTI_WINDUP_MODES, ControllerConfig, Gains
@@ -335,6 +336,7 @@ TABLE: ParameterTable = (
         high=60.0,
         read_only=True,
     ),
+    *REALTIME_TABLE,
 )
 
 #: The parameters that make up the law (``ros2 param set`` changes them at run time).

@@ -59,3 +59,9 @@ ccc_controller:
     plant_damping_x: 0.03       # (read-only)
     plant_damping_y: 0.03       # (read-only)
     plant_delay: 0.0            # s besides the loop's one sample (read-only)
+    # real-time policy of the process (read-only; docs/realtime.md): applied before the node
+    # starts, so the DDS threads inherit it; what the OS refuses is said in one line
+    realtime_priority: 0        # SCHED_FIFO 1..99 (e.g. 80); 0 = the normal scheduler
+    cpu_affinity: []            # cores, e.g. [1]; [] = every core
+    lock_memory: false          # mlockall(MCL_CURRENT | MCL_FUTURE)
+    gc_policy: automatic        # automatic | deferred (freeze at activation, collect in slack)

@@ -52,7 +52,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from ccc_common import messages, qos, topics
+from ccc_common import messages, qos, realtime, topics
 from ccc_common.intra_process import (
     create_publisher,
     create_subscription,
@@ -189,6 +189,7 @@ class StageDriver(LifecycleNode):
             "late_sample_clocks": 0,
         }
         self.tick_lateness_ns: deque[int] = deque(maxlen=5000)
+        self.lateness_histogram = realtime.LatenessHistogram()  # since start, for any window
         self._next_clock_ns = 0
         self.finished = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -316,6 +317,7 @@ class StageDriver(LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._stop_sampling()
         self._ramp_to_safe()
+        realtime.between_runs()
         self._publish_diagnostics()
         return super().on_deactivate(state)
 
@@ -484,6 +486,7 @@ class StageDriver(LifecycleNode):
         if self.duration and self._stage_time_ns(self.k) > self.duration * NS_PER_S + 1:
             if not self.finished:
                 self.finished = True
+                realtime.between_runs()
                 self.get_logger().info(
                     f"finished: {self.counts['samples']} samples ({self.duration} s of stage time)"
                 )
@@ -615,6 +618,7 @@ class StageDriver(LifecycleNode):
             self.counts["skipped_ticks"] += int(lateness // self.period_ns)
             self._anchor_mono_ns, self._anchor_k, lateness = now_ns, self._next_k, 0
         self.tick_lateness_ns.append(lateness)
+        self.lateness_histogram.add(lateness)
         if self._next_k > 0 and self.answered_k < self._next_k - 1:
             # the answer to the previous sample missed its period
             self.counts["late_commands"] += 1
@@ -709,6 +713,7 @@ class StageDriver(LifecycleNode):
             output_x=self.guard.output[0],
             output_y=self.guard.output[1],
             dac_noise_shaping=self.shaper is not None,
+            **realtime.diagnostics_values(),
         )
         if self.latencies:
             p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99]) * 1e3
@@ -719,11 +724,13 @@ class StageDriver(LifecycleNode):
             )
         if self.tick_lateness_ns:
             lateness_ms = np.fromiter(self.tick_lateness_ns, float) / 1e6
-            p50, p99 = np.percentile(lateness_ms, [50, 99])
+            p50, p99, p999 = np.percentile(lateness_ms, [50, 99, 99.9])
             values.update(
                 tick_lateness_p50_ms=round(p50, 4),
                 tick_lateness_p99_ms=round(p99, 4),
+                tick_lateness_p999_ms=round(p999, 4),
                 tick_lateness_max_ms=round(lateness_ms.max(), 4),
+                tick_lateness_histogram_us=self.lateness_histogram.to_json(),
             )
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
@@ -732,7 +739,7 @@ class StageDriver(LifecycleNode):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    return run(StageDriver, args, name=NODE_NAME)
+    return run(StageDriver, args, name=NODE_NAME, realtime_loop=True)
 
 
 if __name__ == "__main__":

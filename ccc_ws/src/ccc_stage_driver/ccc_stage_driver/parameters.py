@@ -15,6 +15,7 @@ from typing import Any, Mapping, Optional
 
 from ccc_common.amplifier import AMPLIFIER_INPUT_MAX_V, AMPLIFIER_INPUT_MIN_V
 from ccc_common.parameter_table import names, ParameterSpec, ParameterTable, per_axis
+from ccc_common.realtime import REALTIME_TABLE
 from ccc_stage_driver.backend import BACKENDS
 from ccc_stage_driver.nidaqmx_backend import (
     NIDAQMX_PARAMETER_DEFAULTS,
@@ -252,6 +253,7 @@ TABLE: ParameterTable = (
         high=10.0,
         read_only=True,
     ),
+    *REALTIME_TABLE,
     *NIDAQMX_TABLE,
     *GUARD_TABLE,
     *NOISE_SHAPING_TABLE,

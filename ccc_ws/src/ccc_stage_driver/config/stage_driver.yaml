@@ -16,6 +16,12 @@ stage_driver:
     start_delay: 0.5            # s of wall time, lockstep: after the subscribers match
     clock_period: 0.01          # s of stage time between /clock messages, lockstep
     max_catch_up: 0.1           # s of wall time a realtime driver catches up after a stall
+    # real-time policy of the process (read-only; docs/realtime.md): applied before the node
+    # starts, so the DDS threads inherit it; what the OS refuses is said in one line
+    realtime_priority: 0        # SCHED_FIFO 1..99 (e.g. 80); 0 = the normal scheduler
+    cpu_affinity: []            # cores, e.g. [1]; [] = every core
+    lock_memory: false          # mlockall(MCL_CURRENT | MCL_FUTURE)
+    gc_policy: automatic        # automatic | deferred (freeze at activation, collect in slack)
     # nidaqmx backend (read-only; docs/hardware.md has the wiring and a PCIe-6363 file)
     daq_device: Dev1            # DAQmx device name
     daq_ai_channels: [ai0, ai1] # x, y sensor conditioner outputs
