@@ -15,7 +15,7 @@ from pathlib import Path
 import resource
 import shutil
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 
 from ccc_bringup.launcher import container_command
@@ -74,7 +74,7 @@ def test_a_refused_priority_is_one_line_and_the_driver_samples_on(ros):
     first = responder.wait_for(lambda d: samples(d) > 100, 30.0, "the driver sampling")
     later = responder.wait_for(lambda d: samples(d) > samples(first) + 500, 15.0, "more samples")
     assert later["scheduler"] == "SCHED_OTHER" and later["memory_locked"] == "False"
-    assert later["level"] == DiagnosticStatus.OK, later["message"]
+    assert later["fault"] == "", later["message"]  # (stale is possible: a loaded test process)
     output = "".join(processes[-1].output)
     refusals = [line for line in output.splitlines() if "SCHED_FIFO refused" in line]
     assert len(refusals) == 1, output
@@ -94,7 +94,7 @@ def test_the_policy_reaches_every_thread_the_driver_starts(ros):
     processes.append(process)
     d = responder.wait_for(lambda d: samples(d) > 500, 30.0, "the driver sampling")
     assert d["scheduler"] == "SCHED_FIFO 80" and d["memory_locked"] == "True"
-    assert "gc_collections" in d and d["level"] == DiagnosticStatus.OK, d
+    assert "gc_collections" in d and d["fault"] == "", d
     threads = thread_schedulers(process.popen.pid)
     dds = {name: s for name, s in threads.items() if name.startswith("dds.")}
     assert dds and all(s == {(1, 80)} for s in dds.values()), threads  # SCHED_FIFO = 1

@@ -16,6 +16,10 @@ the local subscribers' DDS subscriptions receive a second copy. rclpy exposes ne
 ``ignore_local_publications`` nor the publisher's GID, so such a copy is recognised by value
 against the messages this process sent on that topic recently and dropped.
 
+A publisher may publish message objects or their serialized bytes (the per-sample streams go as
+:class:`ccc_common.cdr.StampedXyzCdr` bytes); each local subscriber gets what it asked for: bytes
+when it is ``raw``, else the message object (deserialized once per delivery if bytes were sent).
+
 Latched and transient-local topics (the path, the reference) stay on DDS only: they are rare, and
 their late-joiner semantics are DDS's.
 """
@@ -32,6 +36,11 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 
 from ccc_common.cdr import serialize
+
+
+def _as_bytes(msg: Any) -> bytes:
+    return msg if isinstance(msg, bytes) else serialize(msg)
+
 
 #: How long a publisher's matched-subscription count is reused before rmw is asked again (s).
 SUBSCRIPTION_COUNT_PERIOD_S = 0.05
@@ -84,7 +93,12 @@ class IntraProcessBus:
         ``raw`` subscribers (a recorder) get the serialized bytes on both paths.
         """
         name = node.resolve_topic_name(topic)
-        local = (lambda msg: callback(serialize(msg))) if raw else callback
+        if raw:
+            def local(msg: Any) -> None:
+                callback(_as_bytes(msg))
+        else:
+            def local(msg: Any) -> None:
+                callback(deserialize_message(msg, msg_type) if isinstance(msg, bytes) else msg)
         keep_latest = qos.depth <= 1
         self._subscribers[name].append(_LocalSubscriber(local, keep_latest))
         self._dds_subscriptions[name] += 1
@@ -92,10 +106,7 @@ class IntraProcessBus:
         self._sent[name].append(sent)
 
         def from_dds(msg: Any) -> None:
-            # raw: compare decoded, since rmw leaves the CDR padding bytes uninitialised
-            if not sent or not self._is_local_copy(
-                sent, deserialize_message(msg, msg_type) if raw else msg
-            ):
+            if not sent or not self._is_local_copy(sent, msg, msg_type):
                 callback(msg)
 
         return node.create_subscription(msg_type, topic, from_dds, qos, raw=raw)
@@ -121,10 +132,30 @@ class IntraProcessBus:
         for sent in self._sent[topic]:
             sent.append(msg)
 
-    def _is_local_copy(self, sent: deque[Any], msg: Any) -> bool:
+    def _is_local_copy(self, sent: deque[Any], msg: Any, msg_type: Any) -> bool:
+        """
+        Whether ``msg`` (from DDS: bytes if the subscription is raw) is one this process sent.
+
+        Bytes published as bytes arrive as they were sent. A message object published by rclpy
+        is compared decoded, since rmw leaves its CDR padding bytes uninitialised; an object
+        that arrives for bytes sent is compared as :func:`serialize` writes it (zero padding,
+        as the sent bytes have).
+        """
+        decoded: Any = None
+        encoded: Optional[bytes] = None
         # copies arrive in publication order, so the match is almost always the oldest entry
         for index, candidate in enumerate(sent):
-            if candidate == msg:
+            if isinstance(candidate, bytes) == isinstance(msg, bytes):
+                same = candidate == msg
+            elif isinstance(msg, bytes):
+                if decoded is None:
+                    decoded = deserialize_message(msg, msg_type)
+                same = candidate == decoded
+            else:
+                if encoded is None:
+                    encoded = serialize(msg)
+                same = candidate == encoded
+            if same:
                 for _ in range(index + 1):
                     sent.popleft()
                 self.dropped_copies += 1

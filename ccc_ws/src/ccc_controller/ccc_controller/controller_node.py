@@ -35,13 +35,13 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ccc_common import qos, topics
+from ccc_common.cdr import decode_stamped_xyz, StampedXyzCdr
 from ccc_common.intra_process import (
     create_publisher,
     create_subscription,
     IntraProcessBus,
     subscription_count,
 )
-from ccc_common.messages import point_stamped, vector3_stamped
 from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_controller.law import CrossCouplingController
@@ -84,6 +84,9 @@ class ControllerNode(Node):
         declared = declare_table(self, [spec for spec in TABLE if spec.read_only])
         self.control_rate = declared["control_rate"]
         self.frame_id = declared["frame_id"]
+        # the per-sample messages go out as CDR bytes and samples are read from theirs: no
+        # message objects on the hot path (ccc_common.cdr)
+        self._cdr = StampedXyzCdr(self.frame_id)
         dt = 1.0 / self.control_rate
         self.plant_values = {name: value for name, value in declared.items() if "plant_" in name}
         # read-only values the law is built with, besides the plant
@@ -112,8 +115,8 @@ class ControllerNode(Node):
         )
 
         self.reference = ReferenceBuffer()
-        self._pending: Optional[PointStamped] = None
-        self._last_answer: Optional[tuple[int, Vector3Stamped]] = None
+        self._pending: Optional[bytes] = None  # a sample waiting for its reference (lockstep)
+        self._last_answer: Optional[tuple[int, bytes]] = None
         self._hold_command = np.asarray(config.u_initial, dtype=float).reshape(2)
         self.counts = {
             "samples": 0,
@@ -124,6 +127,7 @@ class ControllerNode(Node):
             "refused_path_descriptions": 0,
             "divergence_faults": 0,
             "refused_reference_jumps": 0,
+            "undecodable_samples": 0,
         }
         self.max_reference_jump = float(declared["max_reference_jump"])
         self._refused_paths: set[int] = set()
@@ -167,6 +171,7 @@ class ControllerNode(Node):
             topics.POSITION,
             self._on_position,
             qos.STREAM if self.lockstep else qos.LATEST,
+            raw=True,
         )
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_timer(
@@ -277,9 +282,17 @@ class ControllerNode(Node):
             self._on_position(pending)
 
     # the control step -------------------------------------------------------------------------
-    def _on_position(self, msg: PointStamped) -> None:
+    def _on_position(self, data: bytes) -> None:
+        """A ``PointStamped`` sample, taken serialized (the hot path: no message object)."""
         self._last_sample_wall = time.monotonic()
-        t_ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        try:
+            t_ns, _frame, x, y, _ = decode_stamped_xyz(data, PointStamped)
+        except ValueError as exc:
+            self.counts["undecodable_samples"] += 1
+            if time.monotonic() - self._last_refusal_log > 1.0:
+                self._last_refusal_log = time.monotonic()
+                self.get_logger().warning(f"ignored an undecodable stage/position message: {exc}")
+            return
         if self._last_answer is not None and self._last_answer[0] == t_ns:
             self._command_pub.publish(
                 self._last_answer[1]
@@ -300,17 +313,15 @@ class ControllerNode(Node):
         ref = self.reference.lookup(t_ns)
         if ref is None:
             if self.lockstep:
-                self._pending = msg
+                self._pending = data
                 return
             self.counts["held_no_reference"] += 1
-            self._publish_command(msg, t_ns, self._hold_command)
+            self._publish_command(t_ns, self._hold_command)
             return
-        point = msg.point
-        x, y = point.x, point.y
         measured = np.array([x, y])
         if math.isfinite(x) and math.isfinite(y):  # a NaN is the law's to refuse, by name
             if abs(x) > self.position_limit or abs(y) > self.position_limit:
-                self._refuse_sample(msg, t_ns, f"{[x, y]} m is beyond +/-"
+                self._refuse_sample(t_ns, f"{[x, y]} m is beyond +/-"
                                     f"{self.position_limit} m (position_limit)")
                 return
             self._last_measured = measured
@@ -319,26 +330,21 @@ class ControllerNode(Node):
                 ref.position[0], ref.velocity[0], ref.tangent[0], ref.curvature[0], measured
             )
         except ValueError as exc:
-            self._refuse_sample(msg, t_ns, str(exc))
+            self._refuse_sample(t_ns, str(exc))
             return
         self.counts["samples"] += 1
         self._hold_command = out.command  # (2,) float64, read-only: the law never rewrites it
         if self._diverging(out):
             return  # no command: the driver's guard ramps to its safe value
-        self._publish_command(msg, t_ns, self._hold_command)
-        stamp = msg.header.stamp
+        self._publish_command(t_ns, self._hold_command)
+        pack = self._cdr.pack
         if self._tracking_wanted():
-            error_x, error_y = out.error.tolist()
-            self._tracking_pub.publish(vector3_stamped(stamp, self.frame_id, error_x, error_y))
+            self._tracking_pub.publish(pack(t_ns, *out.error.tolist()))
         if self._contour_wanted():
             contour_x, contour_y = out.contour.vector.tolist()
-            signed = float(out.contour.signed)
-            self._contour_pub.publish(
-                vector3_stamped(stamp, self.frame_id, contour_x, contour_y, signed)
-            )
+            self._contour_pub.publish(pack(t_ns, contour_x, contour_y, float(out.contour.signed)))
         if self._setpoint_wanted():
-            setpoint_x, setpoint_y = ref.position[0].tolist()
-            self._setpoint_pub.publish(point_stamped(stamp, self.frame_id, setpoint_x, setpoint_y))
+            self._setpoint_pub.publish(pack(t_ns, *ref.position[0].tolist()))
 
     def _diverging(self, out: Any) -> bool:
         """True while the watchdog's fault is latched (:mod:`ccc_controller.watchdog`)."""
@@ -363,7 +369,7 @@ class ControllerNode(Node):
         response.success, response.message = True, "watchdog cleared, law state reset"
         return response
 
-    def _refuse_sample(self, msg: PointStamped, t_ns: int, reason: str) -> None:
+    def _refuse_sample(self, t_ns: int, reason: str) -> None:
         """Count, log (throttled here: rclpy inspects the frame per call), hold the command."""
         self.counts["rejected_samples"] += 1
         if time.monotonic() - self._last_refusal_log > 1.0:
@@ -372,7 +378,7 @@ class ControllerNode(Node):
                 f"sample at t={t_ns / NS_PER_S:.6f} s refused, holding the last command: {reason}"
                 f" ({self.counts['rejected_samples']} refused so far)"
             )
-        self._publish_command(msg, t_ns, self._hold_command)
+        self._publish_command(t_ns, self._hold_command)
 
     def _publish_diagnostics(self) -> None:
         """1 Hz: samples answered, refused (non-finite) and held for want of a reference."""
@@ -405,9 +411,8 @@ class ControllerNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(array)
 
-    def _publish_command(self, msg: PointStamped, t_ns: int, command: np.ndarray) -> None:
-        command_x, command_y = command.tolist()
-        answer = vector3_stamped(msg.header.stamp, self.frame_id, command_x, command_y)
+    def _publish_command(self, t_ns: int, command: np.ndarray) -> None:
+        answer = self._cdr.pack(t_ns, *command.tolist())
         self._last_answer = (t_ns, answer)
         self._command_pub.publish(answer)
 

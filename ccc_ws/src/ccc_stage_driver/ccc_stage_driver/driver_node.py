@@ -53,6 +53,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from ccc_common import messages, qos, realtime, topics
+from ccc_common.cdr import decode_stamped_xyz, StampedXyzCdr
 from ccc_common.intra_process import (
     create_publisher,
     create_subscription,
@@ -115,11 +116,6 @@ def _reported(transition: Callable[..., TransitionCallbackReturn]) -> Callable[.
     return callback
 
 
-def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
-    x, y = float_pair(xy)
-    return messages.point_stamped(stamp, frame_id, x, y)
-
-
 class StageDriver(LifecycleNode):
     """The ``stage_driver`` node: samples, guards and reports (see the module docstring)."""
 
@@ -139,6 +135,9 @@ class StageDriver(LifecycleNode):
         self.control_rate = declared["control_rate"]
         self.duration = declared["duration"]
         self.frame_id = declared["frame_id"]
+        # the per-sample messages go out as CDR bytes and commands are read from theirs: no
+        # message objects on the hot path (ccc_common.cdr)
+        self._cdr = StampedXyzCdr(self.frame_id)
         self.retransmit_period = declared["retransmit_period"]
         self.wait_for_subscribers = declared["wait_for_subscribers"]
         self.start_delay = declared["start_delay"]
@@ -187,6 +186,7 @@ class StageDriver(LifecycleNode):
             "unmatched_commands": 0,
             "foreign_frame_commands": 0,
             "late_sample_clocks": 0,
+            "undecodable_commands": 0,
         }
         self.tick_lateness_ns: deque[int] = deque(maxlen=5000)
         self.lateness_histogram = realtime.LatenessHistogram()  # since start, for any window
@@ -205,7 +205,7 @@ class StageDriver(LifecycleNode):
         self._true_wanted = subscription_count(self._true_pub)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         create_subscription(
-            self, bus, Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM
+            self, bus, Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM, raw=True
         )
         # realtime schedule: sample k is due at monotonic time anchor + (k - anchor_k) * period
         self._next_k = 0
@@ -511,20 +511,20 @@ class StageDriver(LifecycleNode):
         self.sample_stamps.pop(self.k - 64, None)
         self._published_at.pop(self.k - 64, None)
         self.counts["samples"] += 1
-        stamp = messages.stamp(stamp_ns)
         # the sample first: it is on the critical path of the round trip, /clock and the true
         # position are not
-        self._pending_msg = point_message(stamp, self.frame_id, measured)
+        self._pending_stamp_ns = stamp_ns
+        self._pending_msg = self._cdr.pack(stamp_ns, *float_pair(measured))
         self._position_pub.publish(self._pending_msg)
         self._last_publish_wall = time.monotonic()
         self._published_at.setdefault(self.k, self._last_publish_wall)
         if self.mode == "lockstep" and stamp_ns >= self._next_clock_ns:
-            self._clock_pub.publish(messages.clock(stamp))
+            self._clock_pub.publish(messages.clock(messages.stamp(stamp_ns)))
             self._next_clock_ns = stamp_ns + self.clock_period_ns
         if self._true_wanted():
             true_position = backend.true_position()
             if true_position is not None:
-                self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
+                self._true_pub.publish(self._cdr.pack(stamp_ns, *float_pair(true_position)))
 
     def _matching_sample(self, stamp_ns: int) -> Optional[int]:
         for k in range(self.k, max(self.k - 64, -1), -1):
@@ -533,11 +533,18 @@ class StageDriver(LifecycleNode):
         return None
 
     # commands -----------------------------------------------------------------------------------
-    def _on_command(self, msg: Vector3Stamped) -> None:
-        if msg.header.frame_id != self.frame_id:
+    def _on_command(self, data: bytes) -> None:
+        """A ``Vector3Stamped`` command, taken serialized (the hot path: no message object)."""
+        try:
+            stamp_ns, frame_id, command_x, command_y, _ = decode_stamped_xyz(data, Vector3Stamped)
+        except ValueError as exc:
+            self.counts["undecodable_commands"] += 1
+            self._log_refusal(f"ignored an undecodable stage/command message: {exc}")
+            return
+        if frame_id != self.frame_id:
             self.counts["foreign_frame_commands"] += 1
             return  # for another stage: a mis-wired controller, not ours to apply
-        k = self._matching_sample(msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
+        k = self._matching_sample(stamp_ns)
         if k is None or k <= self.answered_k:
             if k is None:
                 self.counts["unmatched_commands"] += 1
@@ -547,12 +554,9 @@ class StageDriver(LifecycleNode):
             if self.mode == "lockstep"
             else self.get_clock().now().nanoseconds
         ) / NS_PER_S
-        reason = self.guard.offer((msg.vector.x, msg.vector.y), now_s)
-        if reason and time.monotonic() - self._last_refusal_log > 1.0:
-            # throttled here: rclpy's own throttle inspects the caller's frame on every call
-            # (~70 us), which a fault that refuses every sample would pay each period
-            self._last_refusal_log = time.monotonic()
-            self.get_logger().error(
+        reason = self.guard.offer((command_x, command_y), now_s)
+        if reason:
+            self._log_refusal(
                 f"refused command for sample {k}: {reason}; holding the last output "
                 f"({self.guard.refused} refused so far)"
             )
@@ -567,6 +571,13 @@ class StageDriver(LifecycleNode):
             self.backend.write(self._to_dac(self.guard.update(now_s, 1.0 / self.control_rate)))
             self.k += 1
             self._sample_and_publish()
+
+    def _log_refusal(self, line: str) -> None:
+        # throttled here: rclpy's own throttle inspects the caller's frame on every call
+        # (~70 us), which a fault that refuses every sample would pay each period
+        if time.monotonic() - self._last_refusal_log > 1.0:
+            self._last_refusal_log = time.monotonic()
+            self.get_logger().error(line)
 
     def _lockstep_watch(self) -> None:
         """Start once the subscribers are there, then re-send a sample whose answer is overdue."""
@@ -586,7 +597,7 @@ class StageDriver(LifecycleNode):
             self._sample_and_publish()
             return
         if waiting and time.monotonic() - self._last_publish_wall >= self.retransmit_period:
-            self._clock_pub.publish(messages.clock(self._pending_msg.header.stamp))
+            self._clock_pub.publish(messages.clock(messages.stamp(self._pending_stamp_ns)))
             self._position_pub.publish(self._pending_msg)
             self._last_publish_wall = time.monotonic()
 
