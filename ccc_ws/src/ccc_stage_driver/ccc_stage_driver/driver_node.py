@@ -218,7 +218,8 @@ class StageDriver(LifecycleNode):
             self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
         self._diagnostics_period_s = 1.0
         self._samples_at_last_diagnostics = (time.monotonic(), 0)
-        self.create_timer(self._diagnostics_period_s, self._publish_diagnostics, clock=self._wall)
+        self._diagnostics_due = False
+        self.create_timer(self._diagnostics_period_s, self._diagnostics_timer, clock=self._wall)
         self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_one_commander, clock=self._wall)
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -646,6 +647,21 @@ class StageDriver(LifecycleNode):
         else:
             self._sample_and_publish(stamp_ns)
             self._write_output()
+        if self._diagnostics_due:
+            self._publish_diagnostics()
+
+    def _diagnostics_timer(self) -> None:
+        """
+        1 Hz; while ticking in real time, just after the next tick instead of now.
+
+        A report takes 0.5-1 ms here (percentiles of the last 5000 ticks, 30 key/values): run
+        whenever the timer fires it could start just before a deadline and make that tick late;
+        right after a tick it has the period's slack. A second without a tick reports now.
+        """
+        if self.mode == "realtime" and self.active and not self._diagnostics_due:
+            self._diagnostics_due = True
+        else:
+            self._publish_diagnostics()
 
     def _write_output(self) -> None:
         """The guarded output for the next period (safety on the wall clock: stale is real)."""
@@ -659,6 +675,7 @@ class StageDriver(LifecycleNode):
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
+        self._diagnostics_due = False
         # /diagnostics is shared by every suite in the domain: the full node name tells them apart
         status = DiagnosticStatus(
             name=f"{self.get_fully_qualified_name()}: stage",
