@@ -4,9 +4,12 @@ The real-time loop under load, with and without the real-time policy (issue 18).
 
 A load on every core: ``stress-ng --cpu N`` plus allocation churn (``--vm``) and file I/O
 (``--hdd``) where stress-ng is installed (``apt-get install stress-ng rt-tests``), else Python
-spinners, an allocating process and a writer. Under it, each configuration runs twice, without
-and with the policy (``realtime_priority`` 80, ``lock_memory``, ``gc_policy: deferred``; no
-``cpu_affinity``: two cores, none isolated), and each run has beside it, at the same time:
+spinners, an allocating process and a writer. Under it, each configuration runs without and with
+the policy (``realtime_priority`` 80, ``lock_memory``, ``gc_policy: deferred``; no
+``cpu_affinity``: two cores, none isolated), and a third time with the policy and the bench
+subscribed to ``stage/position`` for the contour error (a subscriber in another process makes the
+composed suite publish every sample to DDS too, which the first two runs leave out). Each run has
+beside it, at the same time:
 
 - a bare Python deadline loop at the same rate with the same policy (the driver's wait: sleep
   until the spin window before the deadline, then poll the clock), the floor the suite can reach;
@@ -20,13 +23,12 @@ Per run, over the paper's path (``line_circle``, PI + cross-coupling, the window
 its end), from the driver's /diagnostics: tick lateness p50/p99/p99.9 (the bin edges of the
 driver's lateness histogram that bound them, and the driver's exact percentiles of its last 5000
 ticks), the max, late commands, skipped ticks, missed sample clocks; the CPU time of the suite's
-processes per sample (/proc; the bench's own subscription to stage/position is included: it
-makes the composed suite publish to DDS too); the contour error of the measured positions
+processes per sample (/proc); in the observed run the contour error of the measured positions
 (``ccc_tools.analysis``, the report's definition) against the same path run offline, which is
 what lockstep gives.
 
-    python bench/bench_realtime_load.py                 # every configuration (about 4 min)
-    python bench/bench_realtime_load.py --short         # composed 1 kHz only (about 1 min)
+    python bench/bench_realtime_load.py                 # every configuration (about 5 min)
+    python bench/bench_realtime_load.py --short         # composed 1 kHz only (about 1.5 min)
     python bench/bench_realtime_load.py --only separate --json bench/realtime_load.json
 """
 
@@ -256,11 +258,13 @@ def contour_error(stamps_ns: np.ndarray, xy: np.ndarray, t0_ns: int, rate: float
 
 
 def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = None,
-                  seconds: Optional[float] = None) -> dict[str, Any]:
+                  seconds: Optional[float] = None, observe: bool = True) -> dict[str, Any]:
     """
     One run of the suite in real time over the paper's path; the bare loop and cyclictest beside.
 
     ``kind``: ``composed`` or ``separate``. The window: the path, from its start to its end.
+    ``observe``: subscribe to stage/position for the contour error (composed, this makes every
+    sample also go out to DDS).
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
@@ -275,7 +279,7 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
     env = private_ros_env()
     client = GraphClient(env, name="ccc_bench_load")
     arrays = client.collect(DiagnosticArray, "/diagnostics", 10)
-    positions = client.collect(PointStamped, "/stage/position", RECORD)
+    positions = client.collect(PointStamped, "/stage/position", RECORD) if observe else []
     descriptions = client.collect(String, "/ccc/path_description", LATCHED)
     sets: dict[str, dict[str, Any]] = {
         "trajectory_publisher": {"sample_rate": rate, "preset": PRESET, "start_delay": 5.0},
@@ -327,6 +331,9 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
         stop_all(processes)
         client.close()
     inside = [m for m in marks if wall_t0 <= m[1] <= end + 1.1]
+    if len(inside) < 2:
+        return {"kind": kind, "rate_hz": rate, "policy": policy,
+                "error": f"{len(inside)} driver reports during the path ({len(marks)} in all)"}
     first, last = inside[0], inside[-1]
     a, b = first[0], last[0]
     samples = int(b["samples"]) - int(a["samples"])
@@ -345,6 +352,7 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
         "kind": kind,
         "rate_hz": rate,
         "policy": policy,
+        "observed": observe,
         "window_s": round(last[1] - first[1], 2),
         "samples": samples,
         "late_commands": int(b["late_commands"]) - int(a["late_commands"]),
@@ -404,7 +412,7 @@ def nidaqmx_configuration() -> tuple[Optional[dict], str]:
     return {}, ""
 
 
-def run_nidaqmx(policy: bool, seconds: float, rate: float) -> dict[str, Any]:
+def run_nidaqmx(policy: bool, seconds: float, rate: float, observe: bool) -> dict[str, Any]:
     """The nidaqmx backend against the fake server on wall time (issue 17's ``--clock wall``)."""
     server = subprocess.Popen(
         [sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
@@ -421,7 +429,7 @@ def run_nidaqmx(policy: bool, seconds: float, rate: float) -> dict[str, Any]:
         if address is None:
             return {"kind": "nidaqmx", "error": "the fake server printed no address"}
         extra = {"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address}}
-        return measure_suite("separate", rate, policy, extra, seconds=seconds)
+        return measure_suite("separate", rate, policy, extra, seconds=seconds, observe=observe)
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(10)
@@ -439,6 +447,7 @@ def summary(row: dict[str, Any]) -> str:
     text = (
         f"{row['kind']} {row['rate_hz'] / 1000:g} kHz, "
         f"{'policy' if row['policy'] else 'no policy'}"
+        f"{', observed' if row.get('observed') else ''}"
         f" ({row['scheduler']}): {row['samples']} samples in {row['window_s']} s; tick lateness "
         f"p50 <= {bound['p50']:g} us, p99 <= {bound['p99']:g} us, p99.9 <= {bound['p99.9']:g} us "
         f"(last 5000: {last['p50'] * 1e3:.0f} / {last['p99'] * 1e3:.0f} / {last['p999'] * 1e3:.0f}"
@@ -467,6 +476,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--only", help="configurations whose label contains this")
     parser.add_argument("--no-load", action="store_true", help="the same runs without the load")
     parser.add_argument("--json", type=Path, help="write every row to this file")
+    parser.add_argument("--no-observe", action="store_true",
+                        help="skip the observed run (the contour error)")
     parser.add_argument("--nidaqmx-seconds", type=float, default=60.0)
     parser.add_argument("--nidaqmx-rate", type=float, default=200.0)
     # bare-loop role
@@ -495,14 +506,18 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 print(f"{label}: skipped: {reason}", flush=True)
                 rows.append({"kind": "nidaqmx", "skipped": reason})
                 continue
-        for policy in (False, True):
+        # timing unobserved (a subscriber to stage/position costs the composed loop a DDS
+        # publish per sample), then the contour error with the policy, observed
+        runs = [(False, False), (True, False)] + [(True, True)] * (
+            not args.no_observe and kind != "nidaqmx")
+        for policy, observe in runs:
             with (nullcontext() if args.no_load else load(cores)) as what:
                 if what:
                     print(f"load: {what}", flush=True)
                 if kind == "nidaqmx":
-                    row = run_nidaqmx(policy, args.nidaqmx_seconds, rate)
+                    row = run_nidaqmx(policy, args.nidaqmx_seconds, rate, observe)
                 else:
-                    row = measure_suite(kind, rate, policy)
+                    row = measure_suite(kind, rate, policy, observe=observe)
             row["label"] = label
             row["load"] = "none" if args.no_load else what
             row["loadavg"] = [round(x, 2) for x in os.getloadavg()]
