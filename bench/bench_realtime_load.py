@@ -54,9 +54,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from bench_middleware import cpu_seconds, driver_reports  # noqa: E402, I100
+
 POLICY = {"realtime_priority": 80, "lock_memory": True, "gc_policy": "deferred"}
 PRESET = "line_circle"
-CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 LATE_MS = 0.5  # a wake-up this late is a missed sample clock on a card's clock
 
 
@@ -226,17 +227,6 @@ def cyclictest_result(process: Optional[subprocess.Popen]) -> Optional[dict[str,
 
 
 # --- one suite run ---------------------------------------------------------------------------
-def cpu_seconds(pids: Sequence[int]) -> float:
-    total = 0
-    for pid in pids:
-        try:
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += sum(int(x) for x in fields[11:15])
-    return total / CLOCK_TICKS
-
-
 def contour_error(stamps_ns: np.ndarray, xy: np.ndarray, t0_ns: int, rate: float) -> dict:
     """Max and RMS contour error (nm) on the scored segments, real time and offline (lockstep)."""
     from ccc_paths.path import SCORED_LABELS
@@ -387,15 +377,6 @@ def max_bin(counts: Sequence[int]) -> str:
     edges = (0, *LATENESS_EDGES_US, math.inf)
     top = max((i for i, count in enumerate(counts) if count), default=0)
     return f"{edges[top]:g}-{edges[top + 1]:g}"
-
-
-def driver_reports(arrays: list) -> list[dict[str, str]]:
-    return [
-        {kv.key: kv.value for kv in status.values}
-        for array in list(arrays)
-        for status in array.status
-        if status.name == "/stage_driver: stage"
-    ]
 
 
 def nidaqmx_configuration() -> tuple[Optional[dict], str]:
