@@ -53,7 +53,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from ccc_common import guard_state, messages, qos, topics
+from ccc_common import guard_state, messages, qos, realtime, topics
+from ccc_common.cdr import decode_stamped_xyz, StampedXyzCdr
 from ccc_common.intra_process import (
     create_publisher,
     create_subscription,
@@ -135,11 +136,6 @@ def _reported(transition: Callable[..., TransitionCallbackReturn]) -> Callable[.
     return callback
 
 
-def point_message(stamp: Any, frame_id: str, xy: np.ndarray) -> PointStamped:
-    x, y = float_pair(xy)
-    return messages.point_stamped(stamp, frame_id, x, y)
-
-
 class StageDriver(LifecycleNode):
     """The ``stage_driver`` node: samples, guards and reports (see the module docstring)."""
 
@@ -159,6 +155,9 @@ class StageDriver(LifecycleNode):
         self.control_rate = declared["control_rate"]
         self.duration = declared["duration"]
         self.frame_id = declared["frame_id"]
+        # the per-sample messages go out as CDR bytes and commands are read from theirs: no
+        # message objects on the hot path (ccc_common.cdr)
+        self._cdr = StampedXyzCdr(self.frame_id)
         self.retransmit_period = declared["retransmit_period"]
         self.wait_for_subscribers = declared["wait_for_subscribers"]
         self.start_delay = declared["start_delay"]
@@ -213,8 +212,10 @@ class StageDriver(LifecycleNode):
             "repeated_answers": 0,
             "foreign_frame_commands": 0,
             "late_sample_clocks": 0,
+            "undecodable_commands": 0,
         }
         self.tick_lateness_ns: deque[int] = deque(maxlen=5000)
+        self.lateness_histogram = realtime.LatenessHistogram()  # since start, for any window
         self._next_clock_ns = 0
         self.finished = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -232,7 +233,7 @@ class StageDriver(LifecycleNode):
         self._guard_state_pub = self.create_publisher(String, topics.GUARD_STATE, qos.LATCHED)
         self._announced_state: Optional[GuardState] = None
         create_subscription(
-            self, bus, Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM
+            self, bus, Vector3Stamped, topics.COMMAND, self._on_command, qos.STREAM, raw=True
         )
         # realtime schedule: sample k is due at monotonic time anchor + (k - anchor_k) * period
         self._next_k = 0
@@ -245,7 +246,8 @@ class StageDriver(LifecycleNode):
             self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
         self._diagnostics_period_s = 1.0
         self._samples_at_last_diagnostics = (time.monotonic(), 0)
-        self.create_timer(self._diagnostics_period_s, self._publish_diagnostics, clock=self._wall)
+        self._diagnostics_due = False
+        self.create_timer(self._diagnostics_period_s, self._diagnostics_timer, clock=self._wall)
         self._command_activity = CommandActivity()
         self._commanders = CommanderWatch(self.resolve_topic_name(topics.COMMAND))
         self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_one_commander, clock=self._wall)
@@ -380,6 +382,7 @@ class StageDriver(LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._stop_sampling()
         self._ramp_to_safe()
+        realtime.between_runs()
         self._publish_diagnostics()
         return super().on_deactivate(state)
 
@@ -579,6 +582,7 @@ class StageDriver(LifecycleNode):
         if self.duration and self._stage_time_ns(self.k) > self.duration * NS_PER_S + 1:
             if not self.finished:
                 self.finished = True
+                realtime.between_runs()
                 self.get_logger().info(
                     f"finished: {self.counts['samples']} samples ({self.duration} s of stage time)"
                 )
@@ -610,20 +614,20 @@ class StageDriver(LifecycleNode):
         self.sample_stamps.pop(self.k - 64, None)
         self._published_at.pop(self.k - 64, None)
         self.counts["samples"] += 1
-        stamp = messages.stamp(stamp_ns)
         # the sample first: it is on the critical path of the round trip, /clock and the true
         # position are not
-        self._pending_msg = point_message(stamp, self.frame_id, measured)
+        self._pending_stamp_ns = stamp_ns
+        self._pending_msg = self._cdr.pack(stamp_ns, *float_pair(measured))
         self._position_pub.publish(self._pending_msg)
         self._last_publish_wall = time.monotonic()
         self._published_at.setdefault(self.k, self._last_publish_wall)
         if self.mode == "lockstep" and stamp_ns >= self._next_clock_ns:
-            self._clock_pub.publish(messages.clock(stamp))
+            self._clock_pub.publish(messages.clock(messages.stamp(stamp_ns)))
             self._next_clock_ns = stamp_ns + self.clock_period_ns
         if self._true_wanted():
             true_position = backend.true_position()
             if true_position is not None:
-                self._true_pub.publish(point_message(stamp, self.frame_id, true_position))
+                self._true_pub.publish(self._cdr.pack(stamp_ns, *float_pair(true_position)))
 
     def _backend_failed(self) -> None:
         """Real time: the next tick a period away, doubled per failure in a row (no busy loop)."""
@@ -641,11 +645,18 @@ class StageDriver(LifecycleNode):
         return None
 
     # commands -----------------------------------------------------------------------------------
-    def _on_command(self, msg: Vector3Stamped) -> None:
-        if msg.header.frame_id != self.frame_id:
+    def _on_command(self, data: bytes) -> None:
+        """A ``Vector3Stamped`` command, taken serialized (the hot path: no message object)."""
+        try:
+            stamp_ns, frame_id, command_x, command_y, _ = decode_stamped_xyz(data, Vector3Stamped)
+        except ValueError as exc:
+            self.counts["undecodable_commands"] += 1
+            self._log_refusal(f"ignored an undecodable stage/command message: {exc}")
+            return
+        if frame_id != self.frame_id:
             self.counts["foreign_frame_commands"] += 1
             return  # for another stage: a mis-wired controller, not ours to apply
-        k = self._matching_sample(msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
+        k = self._matching_sample(stamp_ns)
         if k is None or k <= self.answered_k:
             self.counts["unmatched_commands" if k is None else "repeated_answers"] += 1
             return  # a duplicate answer to a retransmitted sample, or one for no sample of ours
@@ -654,12 +665,9 @@ class StageDriver(LifecycleNode):
             if self.mode == "lockstep"
             else self.get_clock().now().nanoseconds
         ) / NS_PER_S
-        reason = self.guard.offer((msg.vector.x, msg.vector.y), now_s)
-        if reason and time.monotonic() - self._last_refusal_log > 1.0:
-            # throttled here: rclpy's own throttle inspects the caller's frame on every call
-            # (~70 us), which a fault that refuses every sample would pay each period
-            self._last_refusal_log = time.monotonic()
-            self.get_logger().error(
+        reason = self.guard.offer((command_x, command_y), now_s)
+        if reason:
+            self._log_refusal(
                 f"refused command for sample {k}: {reason}; holding the last output "
                 f"({self.guard.refused} refused so far)"
             )
@@ -706,6 +714,13 @@ class StageDriver(LifecycleNode):
         self.answered_k = self.k
         self._lockstep_advance(self._stage_time_ns(self.k) / NS_PER_S)
 
+    def _log_refusal(self, line: str) -> None:
+        # throttled here: rclpy's own throttle inspects the caller's frame on every call
+        # (~70 us), which a fault that refuses every sample would pay each period
+        if time.monotonic() - self._last_refusal_log > 1.0:
+            self._last_refusal_log = time.monotonic()
+            self.get_logger().error(line)
+
     def _lockstep_watch(self) -> None:
         """Start once the subscribers are there, then re-send a sample whose answer is overdue."""
         if not self.active:
@@ -724,7 +739,7 @@ class StageDriver(LifecycleNode):
             self._sample_and_publish()
             return
         if waiting and time.monotonic() - self._last_publish_wall >= self.retransmit_period:
-            self._clock_pub.publish(messages.clock(self._pending_msg.header.stamp))
+            self._clock_pub.publish(messages.clock(messages.stamp(self._pending_stamp_ns)))
             self._position_pub.publish(self._pending_msg)
             self._last_publish_wall = time.monotonic()
 
@@ -775,6 +790,7 @@ class StageDriver(LifecycleNode):
             self.counts["skipped_ticks"] += int(lateness // self.period_ns)
             self._anchor_mono_ns, self._anchor_k, lateness = now_ns, self._next_k, 0
         self.tick_lateness_ns.append(lateness)
+        self.lateness_histogram.add(lateness)
         if self._next_k > 0 and self.answered_k < self._next_k - 1:
             # the answer to the previous sample missed its period
             self.counts["late_commands"] += 1
@@ -791,6 +807,21 @@ class StageDriver(LifecycleNode):
         else:
             self._sample_and_publish(stamp_ns)
             self._write_output()
+        if self._diagnostics_due:
+            self._publish_diagnostics()
+
+    def _diagnostics_timer(self) -> None:
+        """
+        1 Hz; while ticking in real time, just after the next tick instead of now.
+
+        A report takes 0.5-1 ms here (percentiles of the last 5000 ticks, 30 key/values): run
+        whenever the timer fires it could start just before a deadline and make that tick late;
+        right after a tick it has the period's slack. A second without a tick reports now.
+        """
+        if self.mode == "realtime" and self.active and not self._diagnostics_due:
+            self._diagnostics_due = True
+        else:
+            self._publish_diagnostics()
 
     def _write_output(self) -> None:
         """The guarded output for the next period (safety on the wall clock: stale is real)."""
@@ -815,6 +846,7 @@ class StageDriver(LifecycleNode):
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
+        self._diagnostics_due = False
         # /diagnostics is shared by every suite in the domain: the full node name tells them apart
         status = DiagnosticStatus(
             name=f"{self.get_fully_qualified_name()}: stage",
@@ -881,6 +913,7 @@ class StageDriver(LifecycleNode):
             output_y=self.guard.output[1],
             dac_noise_shaping=self.shaper is not None,
             leftover_commanders=len(self._commanders.leftovers),
+            **realtime.diagnostics_values(),
         )
         if self.latencies:
             p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99]) * 1e3
@@ -891,11 +924,13 @@ class StageDriver(LifecycleNode):
             )
         if self.tick_lateness_ns:
             lateness_ms = np.fromiter(self.tick_lateness_ns, float) / 1e6
-            p50, p99 = np.percentile(lateness_ms, [50, 99])
+            p50, p99, p999 = np.percentile(lateness_ms, [50, 99, 99.9])
             values.update(
                 tick_lateness_p50_ms=round(p50, 4),
                 tick_lateness_p99_ms=round(p99, 4),
+                tick_lateness_p999_ms=round(p999, 4),
                 tick_lateness_max_ms=round(lateness_ms.max(), 4),
+                tick_lateness_histogram_us=self.lateness_histogram.to_json(),
             )
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
@@ -904,7 +939,7 @@ class StageDriver(LifecycleNode):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    return run(StageDriver, args, name=NODE_NAME)
+    return run(StageDriver, args, name=NODE_NAME, realtime_loop=True)
 
 
 if __name__ == "__main__":
