@@ -33,7 +33,7 @@ from typing import Any, Mapping, Optional, Sequence, Union
 
 import yaml
 
-from ccc_bringup.launcher import start_suite, stop_all
+from ccc_bringup.launcher import parse_set, start_suite, stop_all
 from ccc_bringup.suite import SUITE
 from ccc_paths.presets import build_path, PATH_PRESETS, PresetParams, PRESETS
 from ccc_tools.offline_experiment import CONTROLLERS
@@ -104,13 +104,18 @@ def path_duration(path: PathChoice, values: Optional[Mapping[str, Any]] = None) 
     from ccc_paths.program_path import load_source, source_from_parameters
     from ccc_paths.toolpath import ProgramError
 
+    from ccc_paths.repetition import repeat_path
+
     parameters = {**defaults(TABLE), **(values or {}), **path_overrides(path)}
     try:
         if not isinstance(path, Path):
-            return build_path(path, path_params_from_parameters(parameters)).duration
-        sensor_range = PresetParams().sensor_range
-        source = source_from_parameters(parameters)
-        return load_source(source, (0.0, 0.0), (sensor_range, sensor_range)).duration
+            planned = build_path(path, path_params_from_parameters(parameters))
+        else:
+            sensor_range = PresetParams().sensor_range
+            source = source_from_parameters(parameters)
+            planned = load_source(source, (0.0, 0.0), (sensor_range, sensor_range))
+        rate = float(parameters["sample_rate"])
+        return repeat_path(planned, int(parameters["repetitions"]), rate)[0].duration
     except (ProgramError, ValueError) as error:
         raise RuntimeError(f"cannot run {path}: {error}") from None
 
@@ -414,6 +419,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     )
     parser.add_argument("--verbose", action="store_true", help="show the nodes' output")
     parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE:PARAM:=VALUE",
+        help="a parameter of one node on top of the files, as ccc_bringup takes it, e.g. "
+        "trajectory_publisher:frequency:=10.0 (repeatable)",
+    )
+    parser.add_argument(
         "--processes",
         action="store_true",
         help="one process per node (as ccc_bringup starts them) instead of composed in this one",
@@ -431,20 +444,26 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     presets = [*(args.preset or ()), *(args.path_file or ())] or list(PRESETS)
     controllers = args.controller or CONTROLLERS
     try:
-        settings = RunSettings(
-            args.rate,
-            args.seed,
-            args.stage_model,
-            {
-                "ccc_controller": (
-                    controller_file_values(args.controller_params)
-                    if args.controller_params
-                    else {}
-                ),
-                "stage_driver": shaping_values(args.noise_shaping, args.noise_shaping_frequency),
-            },
-            realtime=args.realtime,
-        )
+        node_values: dict[str, dict[str, Any]] = {
+            "ccc_controller": (
+                controller_file_values(args.controller_params) if args.controller_params else {}
+            ),
+            "stage_driver": shaping_values(args.noise_shaping, args.noise_shaping_frequency),
+        }
+        try:
+            overrides = parse_set(args.set)
+        except ValueError as exc:
+            raise RuntimeError(str(exc)) from None
+        unknown = sorted(set(overrides) - {spec.executable for spec in SUITE})
+        if unknown:
+            raise RuntimeError(
+                f"--set names unknown node(s) {unknown}; the nodes are "
+                f"{[spec.executable for spec in SUITE]}"
+            )
+        for node, values in overrides.items():
+            node_values[node] = {**node_values.get(node, {}), **values}
+        settings = RunSettings(args.rate, args.seed, args.stage_model, node_values,
+                               realtime=args.realtime)
         if args.realtime and args.processes:
             raise RuntimeError("--realtime runs composed: drop --processes")
         run = run_all if args.processes else run_all_composed

@@ -45,6 +45,7 @@ from ccc_common.messages import point_stamped, vector3_stamped
 from ccc_common.node_main import run
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_controller.law import CrossCouplingController
+from ccc_controller.learning_node import NodeLearning
 from ccc_controller.parameters import (
     config_and_gains_from_parameters,
     LAW_PARAMETERS,
@@ -110,6 +111,8 @@ class ControllerNode(Node):
             self._validate,
             lambda merged: self._apply_parameters(_plain(merged)),
         )
+        # iterative learning / model-inverse feed-forward (ccc_controller.learning_node)
+        self.learning = NodeLearning(self, self._law_values, dt, self.lockstep)
 
         self.reference = ReferenceBuffer()
         self._pending: Optional[PointStamped] = None
@@ -182,7 +185,7 @@ class ControllerNode(Node):
         changed = [name for name in values if current.get(name) != values[name]]
         return validate_controller_parameters(
             {**self.fixed_values, **values}, 1.0 / self.control_rate, changed
-        )
+        ) or self.learning.law_problem({**self.fixed_values, **values})
 
     def _law_values(self) -> dict[str, Any]:
         """The law parameters as plain Python values, with the plant for the stability check."""
@@ -269,6 +272,7 @@ class ControllerNode(Node):
             )
             return
         self.reference.set_end(t0_ns, end_ns)
+        self.learning.on_description(msg.data, t0_ns, rate)
         self._retry_pending()
 
     def _retry_pending(self) -> None:
@@ -323,6 +327,10 @@ class ControllerNode(Node):
             return
         self.counts["samples"] += 1
         self._hold_command = out.command  # (2,) float64, read-only: the law never rewrites it
+        learned = self.learning.feedforward(t_ns, out, self.reference)
+        if learned is not None:
+            config = self.law.config
+            self._hold_command = np.clip(out.command + learned, config.u_min, config.u_max)
         if self._diverging(out):
             return  # no command: the driver's guard ramps to its safe value
         self._publish_command(msg, t_ns, self._hold_command)

@@ -18,6 +18,7 @@ from typing import Any, Optional
 from ccc_common.parameter_table import ParameterSpec, ParameterTable, per_axis
 from ccc_paths.presets import PATH_PRESETS, PresetParams
 from ccc_paths.program_path import source_from_parameters
+from ccc_paths.repetition import MAX_REPETITIONS
 from ccc_paths.scan import (
     LissajousParams,
     RasterParams,
@@ -325,6 +326,14 @@ TABLE: ParameterTable = (
     ),
     *SCAN_TABLE,
     *PROGRAM_TABLE,
+    ParameterSpec(
+        "repetitions",
+        1,
+        "run the path this many times on one time base, a return move and a dwell between "
+        "(ccc_paths.repetition): the trials of iterative learning control",
+        low=1,
+        high=MAX_REPETITIONS,
+    ),
     ParameterSpec(
         "start_mode",
         "auto",

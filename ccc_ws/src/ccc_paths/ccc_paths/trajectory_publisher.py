@@ -56,6 +56,7 @@ from ccc_paths.reference import (
     sample_times_ns,
 )
 from ccc_paths.reference_codec import path_message, reference_chunk_message
+from ccc_paths.repetition import repeat_path, repeat_reference, TrialPlan
 from ccc_paths.scan import ScanParams
 
 
@@ -69,6 +70,7 @@ def path_description(
     preset: str,
     params: PresetParams | ScanParams | ProgramSource,
     sample_rate: float,
+    trials: Optional[TrialPlan] = None,
 ) -> str:
     """
     ``/ccc/path_description``.
@@ -83,6 +85,8 @@ def path_description(
         preset_params=dataclasses.asdict(params),
         sample_rate=sample_rate,
     )
+    if trials is not None:
+        description["trials"] = trials.to_dict()
     return json.dumps(description)
 
 
@@ -144,10 +148,15 @@ class TrajectoryPublisher(Node):
             params = path_params_from_parameters(values)
             path = build_path(values["preset"], params, t0=t0_ns / NS_PER_S)
             preset = values["preset"]
+        path, trials = repeat_path(path, int(values["repetitions"]), self.sample_rate)
         count = sample_count(path.duration, self.sample_rate)
-        ref = reference_from_path(path, sample_times_ns(t0_ns, self.sample_rate, count))
+        ref = repeat_reference(
+            reference_from_path(path, sample_times_ns(t0_ns, self.sample_rate, count)),
+            trials,
+            self.sample_rate,
+        )
         self._description_pub.publish(
-            String(data=path_description(path, t0_ns, preset, params, self.sample_rate))
+            String(data=path_description(path, t0_ns, preset, params, self.sample_rate, trials))
         )
         for start in range(0, len(ref), self.chunk_size):
             rows = slice(start, start + self.chunk_size)
@@ -166,6 +175,11 @@ class TrajectoryPublisher(Node):
             f"{preset}: {len(ref)} samples at {self.sample_rate:g} Hz, "
             f"{path.duration:.3f} s, starting at t={t0_ns / NS_PER_S:.3f} s"
         )
+        if trials.repetitions > 1:
+            summary += (
+                f"; {trials.repetitions} trials of {trials.trial_duration:.3f} s from "
+                f"t0 + {trials.trial_start:.3f} s"
+            )
         self.get_logger().info(f"published path {summary}")
         return summary
 

@@ -6,6 +6,7 @@ trajectory_publisher:
     diameter: 8.0e-7            # m (800 nm)
     frequency: 1.0              # Hz, circle revolutions per second
     turns: 4                    # full circles
+    repetitions: 1              # trials on one time base (iterative learning control)
     line_duration: 2.0          # s
     line_angle: 0.7853981633974483   # rad (45 deg)
     line_length: 4.0e-7         # m, tangent_circle's line; line_circle's is radial (R long)

@@ -608,6 +608,29 @@ def segment_metrics(series: RunSeries, scored_labels: Sequence[str]) -> list[Seg
     return rows
 
 
+def trial_metrics(
+    series: RunSeries,
+    first_ns: int,
+    trial_ns: float,
+    repetitions: int,
+    scored_labels: Sequence[str],
+) -> list[SegmentMetrics]:
+    """
+    Statistics of the scored samples of each trial (``trial 0``, ``trial 1``, ...), SI (m).
+
+    Trial ``j`` holds the samples stamped in ``[first + j T, first + (j + 1) T)`` (``T =
+    trial_ns``; ccc_paths.repetition); a trial without a scored sample is left out.
+    """
+    scored = np.isin(series.label, list(scored_labels))
+    trial = np.floor((series.stamp_ns - first_ns) / trial_ns).astype(np.int64)
+    rows = []
+    for index in range(repetitions):
+        chosen = scored & (trial == index)
+        if np.any(chosen):
+            rows.append(_metrics(series, chosen, f"trial {index}"))
+    return rows
+
+
 def choose_magnification(max_error: float, extent: float, fraction: float = 0.25) -> float:
     """
     Largest M from the 1-2-5 series (1, 2, 5, 10, 20, ...) with M * max_error <= fraction * extent.

@@ -1,0 +1,179 @@
+# SPDX-License-Identifier: Apache-2.0
+"""
+Offline study of iterative learning control (ccc_controller.learning), ROS-free, for tuning.
+
+The closed loop of ``bench/design_study.py`` (sample, compute, hold: the law with the design's
+parameter file, the stage driver's noise-shaped DAC output, the stage model), on a path repeated
+``--trials`` times (ccc_paths.repetition), with the learned feed-forward added to the law's command
+exactly as the controller node adds it:
+
+    u_k = clip(law.step(...) + u_j[m]),   u_{j+1} = Q[u_j + g_a L_a e_j + g_c L_n eps_j]
+
+Prints per trial the max / RMS exact contour error of the measured position on the scored segments
+(nm), worst over seeds, and a JSON line per configuration.
+
+    python bench/learning_study.py --frequency 10 --trials 10 --seeds 5 --gain 0.5
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+import json
+import math
+from pathlib import Path
+import sys
+from typing import Any
+
+import numpy as np
+
+from ccc_common.config import config_file, node_parameters
+from ccc_controller.law import CrossCouplingController
+from ccc_controller.learning import (
+    convergence_bound,
+    LearningFilter,
+    LearningGains,
+    model_inverse_feedforward,
+    TrialClock,
+    TrialLearning,
+)
+from ccc_controller.learning_setup import feedforward_gains, loops_from_parameters
+from ccc_controller.parameters import config_and_gains_from_parameters, with_defaults
+from ccc_paths.path import SCORED_LABELS
+from ccc_paths.presets import build_path, PresetParams
+from ccc_paths.reference import NS_PER_S, reference_from_path, sample_count, sample_times_ns
+from ccc_paths.repetition import repeat_path, repeat_reference
+from ccc_paths.scan import RasterParams
+from ccc_sim.model import PiezoStage, StageParams, default_stage_yaml
+from ccc_stage_driver.noise_shaping import DacGrid, NoiseShapedQuantizer
+from ccc_stage_driver.safety import GuardConfig
+from ccc_tools.analysis import align_run, trial_metrics
+
+DESIGNED = config_file("ccc_commission", "designed_controller.yaml")
+
+
+def build(args: argparse.Namespace) -> Any:
+    if args.raster:
+        lines = 20
+        params = RasterParams(
+            lines=lines, line_length=20e-6, line_spacing=20e-6 / (lines - 1),
+            speed=20e-6 * args.raster,
+        )
+        return build_path("raster", params)
+    return build_path(
+        "line_circle",
+        PresetParams(diameter=args.diameter, frequency=args.frequency, turns=args.turns,
+                     line_duration=args.line_duration),
+    )
+
+
+def run_one(args: argparse.Namespace, seed: int) -> list[dict[str, float]]:
+    rate = args.rate
+    dt = 1.0 / rate
+    values = with_defaults(node_parameters(Path(args.design), "ccc_controller"))
+    values["cross_coupling"] = not args.pi
+    values["control_rate"] = rate
+    config, gains = config_and_gains_from_parameters(values, dt)
+    law = CrossCouplingController(config, gains)
+    stage = StageParams.from_yaml(args.stage or default_stage_yaml())
+    model_values = dict(values)
+    if args.model_error:
+        gain_factor, resonance_factor = args.model_error
+        for axis in "xy":
+            model_values[f"plant_gain_{axis}"] *= gain_factor
+            model_values[f"plant_resonance_{axis}"] *= resonance_factor
+    loops = loops_from_parameters(model_values, dt)
+    plant = PiezoStage(stage, rate, batch=1, seed=seed)
+    path, plan = repeat_path(build(args), args.trials, rate)
+    n = sample_count(path.duration, rate)
+    t0_ns = round(path.segment_times[0] * NS_PER_S)
+    ref = repeat_reference(
+        reference_from_path(path, sample_times_ns(t0_ns, rate, n)), plan, rate
+    )
+    samples = plan.samples_per_trial(rate)
+    first = plan.first_sample(rate)
+    clock = TrialClock(int(ref.t_ns[first]), rate, samples, plan.repetitions)
+    learn_gains = LearningGains(args.gain, args.contour_gain, args.q_cutoff)
+    table = None
+    if args.model_inverse:
+        static, velocity = feedforward_gains(values)
+        table = model_inverse_feedforward(
+            ref.position[first: first + samples], loops, dt, args.q_cutoff, static, velocity
+        )
+    learning = TrialLearning(clock, table)
+    filt = LearningFilter(loops, dt, learn_gains, samples)
+    grid = DacGrid.from_bits(stage.dac_bits, stage.dac_min_v, stage.dac_max_v)
+    guard = GuardConfig()
+    shaper = NoiseShapedQuantizer(
+        grid.lsb_v, grid.low_v, grid.high_v, args.shaping_frequency or stage.resonance_hz, 0.5,
+        dt, output_min=guard.u_min, output_max=guard.u_max,
+    )
+    measured = np.empty((n, 2))
+    for k in range(n):
+        measured[k] = plant.measure()[0]
+        out = law.step(
+            ref.position[k], ref.velocity[k], ref.tangent[k], ref.curvature[k], measured[k]
+        )
+        ff, completed = learning.step(
+            int(ref.t_ns[k]), np.asarray(out.error).reshape(2),
+            np.asarray(out.contour.vector).reshape(2), apply=True,
+        )
+        if completed is not None and args.gain + args.contour_gain > 0:
+            learning.install(filt.update(completed.table, completed.error, completed.contour))
+        u = np.clip(np.asarray(out.command).reshape(2) + ff, config.u_min, config.u_max)
+        plant.step(shaper(u))
+    series = align_run(path, ref.t_ns, measured)
+    rows = trial_metrics(
+        series, int(ref.t_ns[first]), samples * NS_PER_S / rate, plan.repetitions, SCORED_LABELS
+    )
+    return [{"max": r.contour_max * 1e9, "rms": r.contour_rms * 1e9,
+             "axial": max(r.axial_x_max, r.axial_y_max) * 1e9} for r in rows]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frequency", type=float, default=10.0)
+    parser.add_argument("--diameter", type=float, default=800e-9)
+    parser.add_argument("--turns", type=int, default=4)
+    parser.add_argument("--line-duration", type=float, default=2.0)
+    parser.add_argument("--raster", type=float, help="lines per second of a 20 x 20 um raster")
+    parser.add_argument("--trials", type=int, default=10)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--rate", type=float, default=1000.0)
+    parser.add_argument("--gain", type=float, default=0.5)
+    parser.add_argument("--contour-gain", type=float, default=0.0)
+    parser.add_argument("--q-cutoff", type=float, default=150.0)
+    parser.add_argument("--model-inverse", action="store_true")
+    parser.add_argument("--pi", action="store_true", help="feedback without cross-coupling")
+    parser.add_argument("--design", default=str(DESIGNED))
+    parser.add_argument("--stage", type=Path)
+    parser.add_argument("--shaping-frequency", type=float)
+    parser.add_argument("--model-error", type=float, nargs=2, metavar=("GAIN", "RESONANCE"),
+                        help="the learning model's plant_* times these (the stage is unchanged)")
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args(argv)
+    dt = 1.0 / args.rate
+    values = with_defaults(node_parameters(Path(args.design), "ccc_controller"))
+    values["cross_coupling"] = not args.pi
+    bound = convergence_bound(
+        loops_from_parameters(values, dt), dt,
+        LearningGains(args.gain, args.contour_gain, args.q_cutoff),
+    )
+    print(f"bound: x{bound.scale:.3f} at {bound.frequency_hz:.1f} Hz ({bound.stage})")
+    with ProcessPoolExecutor(args.jobs) as pool:
+        runs = list(pool.map(run_one, [args] * args.seeds, range(args.seeds)))
+    trials = min(len(r) for r in runs)
+    print("trial  max worst  max mean  rms worst  axial worst (nm)")
+    for j in range(trials):
+        maxes = [r[j]["max"] for r in runs]
+        print(f"{j:5d} {max(maxes):10.2f} {np.mean(maxes):9.2f} "
+              f"{max(r[j]['rms'] for r in runs):10.2f} {max(r[j]['axial'] for r in runs):11.2f}")
+    summary = {k: v for k, v in vars(args).items() if k != "stage"}
+    summary["per_trial_worst_max_nm"] = [max(r[j]["max"] for r in runs) for j in range(trials)]
+    summary["per_trial_worst_rms_nm"] = [max(r[j]["rms"] for r in runs) for j in range(trials)]
+    print(json.dumps(summary, default=str))
+    return 0 if all(math.isfinite(x) for x in summary["per_trial_worst_max_nm"]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
