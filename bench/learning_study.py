@@ -44,7 +44,7 @@ from ccc_paths.presets import build_path, PresetParams
 from ccc_paths.reference import NS_PER_S, reference_from_path, sample_count, sample_times_ns
 from ccc_paths.repetition import repeat_path, repeat_reference
 from ccc_paths.scan import RasterParams
-from ccc_sim.model import PiezoStage, StageParams, default_stage_yaml
+from ccc_sim.model import default_stage_yaml, PiezoStage, StageParams
 from ccc_stage_driver.noise_shaping import DacGrid, NoiseShapedQuantizer
 from ccc_stage_driver.safety import GuardConfig
 from ccc_tools.analysis import align_run, trial_metrics

@@ -16,7 +16,8 @@ vector (``eps_vec = eps_n n``, m) recorded over trial ``j``, the update between 
   (:func:`ccc_controller.stability.discretise`, the controller's ``plant_*``; ``ccc_commission``
   writes the identified ones), m/V.
 - **Loops**: ``C(z) = N(z) (kp + ki dt / (1 - z^-1))`` the law's feedback per axis (notch ``N``);
-  along the path normal the cross-coupling gains add (``kp + kd``, ``ki + kci``; docs/controller.md).
+  along the path normal the cross-coupling gains add (``kp + kd``, ``ki + kci``;
+  docs/controller.md).
   A feed-forward ``u`` moves the error by ``-P S u``, ``S = 1 / (1 + P C)``.
 - **Learning filter** ``L = (P S)^-1`` (V/m): the inverse of the process sensitivity of the
   tangential (``L_a``) and the normal loop (``L_n``), applied over the whole trial in the frequency
@@ -32,11 +33,12 @@ vector (``eps_vec = eps_n n``, m) recorded over trial ``j``, the update between 
 **Convergence.** On the true loop ``P' S'`` the error of the next trial is, per frequency,
 ``E_{j+1} = Q (1 - D) E_j`` plus what the trial does not repeat, with ``D = g_a P'S'/(P S)_a``
 along the tangent and ``D = g_a P'S'_n/(P S)_a + g_c P'S'_n/(P S)_n`` along the normal. The update
-contracts monotonically iff ``|Q| |1 - D| < 1`` at every frequency; :func:`convergence_bound` checks
-it on the stages within ``gain_uncertainty`` and ``resonance_uncertainty`` of the model (9 corner
-and centre stages x both axes x both directions) and returns the largest factor on ``(g_a, g_c)``
-that still contracts: per frequency ``s < (Re D1 + sqrt(Re D1^2 + |D1|^2 (1/|Q|^2 - 1))) / |D1|^2``
-for ``D = s D1``. Where ``|Q| = 1`` and ``Re D1 <= 0`` no gain converges: ``w_c`` must go down.
+contracts monotonically iff ``|Q| |1 - D| < 1`` at every frequency; :func:`convergence_bound`
+checks it on the stages within ``gain_uncertainty`` and ``resonance_uncertainty`` of the model
+(9 corner and centre stages x both axes x both directions) and returns the largest factor on
+``(g_a, g_c)`` that still contracts: per frequency, for ``D = s D1``,
+``s < (Re D1 + sqrt(Re D1^2 + |D1|^2 (1/|Q|^2 - 1))) / |D1|^2``. Where ``|Q| = 1`` and
+``Re D1 <= 0`` no gain converges: ``w_c`` must go down.
 
 **Model-inverse feed-forward** (first trial, or a path run once): the law already gives the
 static inverse and ``kvel dP/dt``; the rest of the inverse of the model is added,
@@ -44,8 +46,8 @@ static inverse and ``kvel dP/dt``; the rest of the inverse of the model is added
     u_mi = Q[(P^-1 - s_0 - jw min(kvel, T_1 / g)) r]                      (V)
 
 ``s_0 = 1/g`` with the inverse hysteresis on (it holds the static inverse), else ``kpos``; ``T_1 =
-dt/2 + 2 zeta / w_n + delay`` is the model's own first-order lag, so velocity feed-forward beyond it
-(an amplifier lag the model does not hold) is kept.
+dt/2 + 2 zeta / w_n + delay`` is the model's own first-order lag, so velocity feed-forward beyond
+it (an amplifier lag the model does not hold) is kept.
 """
 
 from __future__ import annotations
@@ -161,7 +163,7 @@ def q_response(
 
 
 def first_order_lag(plant: Plant, dt: float) -> float:
-    """``T_1 = dt/2 + 2 zeta / w_n + delay`` (s): the inverse model is ``(1 + s T_1) / g + O(s^2)``."""
+    """``T_1 = dt/2 + 2 zeta / w_n + delay`` (s): the inverse model is ``(1 + s T_1) / g + ...``."""
     return 0.5 * dt + 2.0 * plant.damping / (2.0 * math.pi * plant.resonance_hz) + plant.delay
 
 

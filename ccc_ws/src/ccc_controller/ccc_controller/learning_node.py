@@ -38,8 +38,8 @@ from ccc_controller.learning import (
 )
 from ccc_controller.learning_setup import (
     feedforward_gains,
-    learning_problem,
     LEARNING_PARAMETERS,
+    learning_problem,
     LEARNING_TABLE,
     loops_from_parameters,
     settings_from_parameters,
@@ -90,7 +90,8 @@ class NodeLearning:
 
     def law_problem(self, law_values: Mapping[str, Any]) -> Optional[str]:
         """The learning bound under a proposed law change (a new ki changes ``S``)."""
-        return learning_problem(parameter_values(self._node, LEARNING_PARAMETERS), law_values, self.dt)
+        current = parameter_values(self._node, LEARNING_PARAMETERS)
+        return learning_problem(current, law_values, self.dt)
 
     def _apply(self, values: Mapping[str, Any]) -> None:
         self.settings = settings_from_parameters(values)
@@ -199,7 +200,9 @@ class NodeLearning:
         else:
             self._pending = self._workers.submit(self._timed_update, learning_filter, completed)
 
-    def _timed_update(self, learning_filter: LearningFilter, completed: CompletedTrial) -> np.ndarray:
+    def _timed_update(
+        self, learning_filter: LearningFilter, completed: CompletedTrial
+    ) -> np.ndarray:
         start = time.perf_counter()
         table = learning_filter.update(completed.table, completed.error, completed.contour)
         self.update_seconds.append(time.perf_counter() - start)

@@ -3,7 +3,8 @@
 The controller's learning parameters and their mapping onto ``ccc_controller.learning`` (ROS-free).
 
 :data:`LEARNING_TABLE` is declared by the node beside its law table. The loops the learning filter
-inverts are built from the law's parameters (gains, notch, ``plant_*``): :func:`loops_from_parameters`.
+inverts are built from the law's parameters (gains, notch, ``plant_*``):
+:func:`loops_from_parameters`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Optional
 
-from ccc_common.parameter_table import ParameterSpec, ParameterTable, names
+from ccc_common.parameter_table import names, ParameterSpec, ParameterTable
 from ccc_controller.learning import AxisLoop, gains_problem, LearningGains
 from ccc_controller.notch import IDENTITY, notch_coefficients
 from ccc_controller.parameters import plants_from_parameters

@@ -632,6 +632,45 @@ def _run_segments(run: _Run, v_in: float, v_out: float, limits: PlannerLimits) -
     return segments
 
 
+def feed_cap_summary(moves: Sequence[Move], limits: PlannerLimits) -> Optional[str]:
+    """
+    One line when the limits hold a programmed feed down, by how much and by which limit.
+
+    None when every feed move can reach its programmed feed (F word or CSV feed; a timed move's
+    time is checked by plan() itself). The cap of a move is min(feed, max_speed) and, on an arc
+    of radius R, sqrt(max_acceleration R) and cbrt(max_jerk R^2) (module docstring).
+    """
+    items = [
+        item
+        for item in _items(moves, limits)
+        if item.segment_kind != "dwell"
+        and not item.move.rapid
+        and item.move.feed is not None
+        and item.move.duration is None
+    ]
+    capped = [item for item in items if item.cap < item.move.feed * (1.0 - 1e-9)]
+    if not capped:
+        return None
+    worst = min(capped, key=lambda item: item.cap / item.move.feed)
+    feed, cap = float(worst.move.feed), worst.cap
+    if cap >= limits.max_speed * (1.0 - 1e-9):
+        by = f"max_speed {limits.max_speed:g} m/s"
+    elif worst.segment_kind == "arc" and math.isclose(
+        cap, math.sqrt(limits.max_acceleration * worst.radius), rel_tol=1e-9
+    ):
+        by = (
+            f"max_acceleration {limits.max_acceleration:g} m/s^2 on an arc of radius "
+            f"{worst.radius * 1e6:.4g} um (v <= sqrt(a R))"
+        )
+    else:
+        by = f"max_jerk {limits.max_jerk:g} m/s^3 on an arc of radius {worst.radius * 1e6:.4g} um"
+    return (
+        f"feed capped on {len(capped)} of {len(items)} feed moves: at most {cap * 1e6:.4g} um/s "
+        f"where {worst.move.source} asks {feed * 1e6:.4g} um/s ({cap / feed:.1%} of it), by {by}; "
+        "raise that limit to run the program as written"
+    )
+
+
 def plan(moves: Sequence[Move], limits: PlannerLimits, t0: float = 0.0) -> ContourPath:
     """
     Plan the feed along the whole move sequence (module docstring) and return the ContourPath.

@@ -31,7 +31,7 @@ from typing import Any, Optional
 from ccc_paths.gcode import read_gcode
 from ccc_paths.path import ContourPath, DwellSegment, Segment
 from ccc_paths.placement import check_range, place, Placement
-from ccc_paths.planner import plan, PlannerLimits
+from ccc_paths.planner import feed_cap_summary, plan, PlannerLimits
 from ccc_paths.toolpath import Move, Point, ProgramError, SourceLocation
 from ccc_paths.waypoints import read_waypoints
 
@@ -172,6 +172,12 @@ def load_source(
         settle_duration=source.settle_duration,
         t0=t0,
     )
+
+
+def feed_cap_note(source: ProgramSource) -> Optional[str]:
+    """The planner's one line on feeds held down by the limits (None: every feed is reached)."""
+    moves = place(read_program(source.path_file, source.path_format), source.placement)
+    return feed_cap_summary(moves, source.limits)
 
 
 def source_from_parameters(values: Mapping[str, Any]) -> ProgramSource:

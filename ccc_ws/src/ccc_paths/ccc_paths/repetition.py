@@ -2,8 +2,8 @@
 """
 A path repeated N times on one time base: the trials of iterative learning control (ROS-free).
 
-A path is ``lead + body``: the lead is its leading ``approach`` segments (from the rest point to the
-start of the work; run once), the body everything after. Repeated, the path is
+A path is ``lead + body``: the lead is its leading ``approach`` segments (from the rest point to
+the start of the work; run once), the body everything after. Repeated, the path is
 
     lead, (body, return, dwell) x N
 

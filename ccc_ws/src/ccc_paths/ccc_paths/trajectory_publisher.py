@@ -47,7 +47,12 @@ from ccc_paths.parameters import (
 )
 from ccc_paths.path import ContourPath
 from ccc_paths.presets import build_path, PresetParams
-from ccc_paths.program_path import load_source, ProgramSource, source_from_parameters
+from ccc_paths.program_path import (
+    feed_cap_note,
+    load_source,
+    ProgramSource,
+    source_from_parameters,
+)
 from ccc_paths.reference import (
     NS_PER_S,
     Reference,
@@ -132,6 +137,9 @@ class TrajectoryPublisher(Node):
         if self._program is None or self._program[0] != source:
             high = (_SENSOR_RANGE, _SENSOR_RANGE)
             self._program = (source, load_source(source, (0.0, 0.0), high))
+            note = feed_cap_note(source)
+            if note:
+                self.get_logger().warning(f"{os.path.basename(self._path_file)}: {note}")
         return self._program
 
     def start(self) -> str:
