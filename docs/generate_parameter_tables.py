@@ -22,6 +22,7 @@ HEADING = "## Parameters\n"
 #: (node name, module holding its TABLE), in the order of the document.
 NODE_TABLES = (
     ("ccc_controller", "ccc_controller.parameters"),
+    ("ccc_controller: learning", "ccc_controller.learning_setup"),
     ("trajectory_publisher", "ccc_paths.parameters"),
     ("stage_driver", "ccc_stage_driver.parameters"),
     ("bag_recorder", "ccc_tools.bag_recorder"),

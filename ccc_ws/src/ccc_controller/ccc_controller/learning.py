@@ -163,7 +163,7 @@ def q_response(
 
 
 def first_order_lag(plant: Plant, dt: float) -> float:
-    """``T_1 = dt/2 + 2 zeta / w_n + delay`` (s): the inverse model is ``(1 + s T_1) / g + ...``."""
+    """``T_1 = dt/2 + 2 zeta / w_n + delay`` (s): the inverse model is ``(1 + s T_1) / g + ..``."""
     return 0.5 * dt + 2.0 * plant.damping / (2.0 * math.pi * plant.resonance_hz) + plant.delay
 
 

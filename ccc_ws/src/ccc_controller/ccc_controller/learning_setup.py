@@ -82,6 +82,8 @@ LEARNING_TABLE: ParameterTable = (
     ),
 )
 LEARNING_PARAMETERS = tuple(names(LEARNING_TABLE))
+#: as the other node tables are named (docs/interfaces.md is generated from it)
+TABLE = LEARNING_TABLE
 
 
 @dataclass(frozen=True)
