@@ -2,7 +2,7 @@
 """
 Offline study of iterative learning control (ccc_controller.learning), ROS-free, for tuning.
 
-The closed loop of ``bench/design_study.py`` (sample, compute, hold: the law with the design's
+``ccc_tools.learning_experiment.run_trials`` (sample, compute, hold: the law with the design's
 parameter file, the stage driver's noise-shaped DAC output, the stage model), on a path repeated
 ``--trials`` times (ccc_paths.repetition), with the learned feed-forward added to the law's command
 exactly as the controller node adds it:
@@ -28,26 +28,16 @@ from typing import Any
 import numpy as np
 
 from ccc_common.config import config_file, node_parameters
-from ccc_controller.law import CrossCouplingController
-from ccc_controller.learning import (
-    convergence_bound,
-    LearningFilter,
-    LearningGains,
-    model_inverse_feedforward,
-    TrialClock,
-    TrialLearning,
-)
-from ccc_controller.learning_setup import feedforward_gains, loops_from_parameters
-from ccc_controller.parameters import config_and_gains_from_parameters, with_defaults
-from ccc_paths.path import SCORED_LABELS
+from ccc_common.parameter_table import defaults
+from ccc_controller.learning import convergence_bound, LearningGains
+from ccc_controller.learning_setup import LEARNING_TABLE, loops_from_parameters
+from ccc_controller.parameters import with_defaults
 from ccc_paths.presets import build_path, PresetParams
-from ccc_paths.reference import NS_PER_S, reference_from_path, sample_count, sample_times_ns
-from ccc_paths.repetition import repeat_path, repeat_reference
 from ccc_paths.scan import RasterParams
-from ccc_sim.model import default_stage_yaml, PiezoStage, StageParams
+from ccc_sim.model import default_stage_yaml, StageParams
 from ccc_stage_driver.noise_shaping import DacGrid, NoiseShapedQuantizer
 from ccc_stage_driver.safety import GuardConfig
-from ccc_tools.analysis import align_run, trial_metrics
+from ccc_tools.learning_experiment import run_trials
 
 DESIGNED = config_file("ccc_commission", "designed_controller.yaml")
 
@@ -67,64 +57,40 @@ def build(args: argparse.Namespace) -> Any:
     )
 
 
+def driver_output(stage: StageParams, frequency_hz: float, dt: float) -> NoiseShapedQuantizer:
+    """The stage driver's noise-shaped DAC output (its defaults: radius 0.5, guard range)."""
+    grid = DacGrid.from_bits(stage.dac_bits, stage.dac_min_v, stage.dac_max_v)
+    guard = GuardConfig()
+    return NoiseShapedQuantizer(
+        grid.lsb_v, grid.low_v, grid.high_v, frequency_hz, 0.5, dt,
+        output_min=guard.u_min, output_max=guard.u_max,
+    )
+
+
 def run_one(args: argparse.Namespace, seed: int) -> list[dict[str, float]]:
     rate = args.rate
-    dt = 1.0 / rate
     values = with_defaults(node_parameters(Path(args.design), "ccc_controller"))
     values["cross_coupling"] = not args.pi
     values["control_rate"] = rate
-    config, gains = config_and_gains_from_parameters(values, dt)
-    law = CrossCouplingController(config, gains)
-    stage = StageParams.from_yaml(args.stage or default_stage_yaml())
-    model_values = dict(values)
+    model_values = None
     if args.model_error:
         gain_factor, resonance_factor = args.model_error
+        model_values = dict(values)
         for axis in "xy":
             model_values[f"plant_gain_{axis}"] *= gain_factor
             model_values[f"plant_resonance_{axis}"] *= resonance_factor
-    loops = loops_from_parameters(model_values, dt)
-    plant = PiezoStage(stage, rate, batch=1, seed=seed)
-    path, plan = repeat_path(build(args), args.trials, rate)
-    n = sample_count(path.duration, rate)
-    t0_ns = round(path.segment_times[0] * NS_PER_S)
-    ref = repeat_reference(
-        reference_from_path(path, sample_times_ns(t0_ns, rate, n)), plan, rate
-    )
-    samples = plan.samples_per_trial(rate)
-    first = plan.first_sample(rate)
-    clock = TrialClock(int(ref.t_ns[first]), rate, samples, plan.repetitions)
-    learn_gains = LearningGains(args.gain, args.contour_gain, args.q_cutoff)
-    table = None
-    if args.model_inverse:
-        static, velocity = feedforward_gains(values)
-        table = model_inverse_feedforward(
-            ref.position[first: first + samples], loops, dt, args.q_cutoff, static, velocity
-        )
-    learning = TrialLearning(clock, table)
-    filt = LearningFilter(loops, dt, learn_gains, samples)
-    grid = DacGrid.from_bits(stage.dac_bits, stage.dac_min_v, stage.dac_max_v)
-    guard = GuardConfig()
-    shaper = NoiseShapedQuantizer(
-        grid.lsb_v, grid.low_v, grid.high_v, args.shaping_frequency or stage.resonance_hz, 0.5,
-        dt, output_min=guard.u_min, output_max=guard.u_max,
-    )
-    measured = np.empty((n, 2))
-    for k in range(n):
-        measured[k] = plant.measure()[0]
-        out = law.step(
-            ref.position[k], ref.velocity[k], ref.tangent[k], ref.curvature[k], measured[k]
-        )
-        ff, completed = learning.step(
-            int(ref.t_ns[k]), np.asarray(out.error).reshape(2),
-            np.asarray(out.contour.vector).reshape(2), apply=True,
-        )
-        if completed is not None and args.gain + args.contour_gain > 0:
-            learning.install(filt.update(completed.table, completed.error, completed.contour))
-        u = np.clip(np.asarray(out.command).reshape(2) + ff, config.u_min, config.u_max)
-        plant.step(shaper(u))
-    series = align_run(path, ref.t_ns, measured)
-    rows = trial_metrics(
-        series, int(ref.t_ns[first]), samples * NS_PER_S / rate, plan.repetitions, SCORED_LABELS
+    learning = {
+        **defaults(LEARNING_TABLE),
+        "ilc_enabled": args.gain + args.contour_gain > 0.0,
+        "ilc_gain": args.gain,
+        "ilc_contour_gain": args.contour_gain,
+        "ilc_q_cutoff": args.q_cutoff,
+        "model_inverse_feedforward": args.model_inverse,
+    }
+    stage = StageParams.from_yaml(args.stage or default_stage_yaml())
+    output = driver_output(stage, args.shaping_frequency or stage.resonance_hz, 1.0 / rate)
+    rows = run_trials(
+        build(args), args.trials, values, learning, stage, rate, seed, output, model_values
     )
     return [{"max": r.contour_max * 1e9, "rms": r.contour_rms * 1e9,
              "axial": max(r.axial_x_max, r.axial_y_max) * 1e9} for r in rows]

@@ -160,3 +160,21 @@ def test_a_rejected_atomic_set_leaves_the_valid_half_unapplied(controller):
     result = controller.set_parameters_atomically("ccc_controller", {"kp_y": 2.0e4, "kp_x": -5.0})
     assert not result.successful
     assert controller.get_parameters("ccc_controller", ["kp_y"]) == before
+
+
+def test_a_learning_gain_that_would_diverge_is_refused_with_its_bound(controller):
+    diverging = {"ilc_enabled": True, "ilc_gain": 1.9}
+    result = controller.set_parameters_atomically("ccc_controller", diverging)
+    assert not result.successful
+    # the shipped loop: contraction lost at 80 Hz on the stage 20 % stiffer, 10 % lower resonance
+    assert "ilc_gain 1.9 / ilc_contour_gain 0 would diverge at 80.3 Hz" in result.reason
+    assert "ilc_gain <= 1.66" in result.reason
+    assert controller.get_parameters("ccc_controller", ["ilc_enabled"]) == {"ilc_enabled": False}
+    converging = {"ilc_enabled": True, "ilc_gain": 1.5, "ilc_q_cutoff": 120.0}
+    assert controller.set_parameters_atomically("ccc_controller", converging).successful
+    # Q open over the uncertain resonance: no gain of this size contracts
+    result = controller.set_parameters_atomically("ccc_controller", {"ilc_q_cutoff": 450.0})
+    assert not result.successful and "ilc_q_cutoff" in result.reason
+    assert controller.set_parameters_atomically(
+        "ccc_controller", {"ilc_enabled": False, "ilc_gain": 0.5, "ilc_q_cutoff": 150.0}
+    ).successful

@@ -44,6 +44,7 @@ import numpy as np
 from ccc_common import topics as ccc_topics
 from ccc_common.cdr import stamped_xyz, STAMPED_XYZ_TYPES
 from ccc_paths.path import ContourPath, DwellSegment, SCORED_LABELS
+from ccc_paths.repetition import TrialPlan
 from ccc_tools.analysis import (
     align_run,
     central_speed,
@@ -58,6 +59,7 @@ from ccc_tools.analysis import (
     segment_metrics,
     segment_outline,
     SegmentMetrics,
+    trial_metrics,
 )
 from ccc_tools.bagio import BagReader, BagReadError
 
@@ -127,6 +129,8 @@ class Run:
     series: RunSeries
     metrics: list[SegmentMetrics]
     notes: tuple[str, ...]
+    #: per trial of a repeated path (ccc_paths.repetition), the scored statistics; () otherwise
+    trials: tuple[SegmentMetrics, ...] = ()
 
     @property
     def overall(self) -> SegmentMetrics:
@@ -213,9 +217,35 @@ def load_run(bag: Union[str, Path], namespace: Optional[str] = None) -> Run:
         )
         scored = SCORED_LABELS if source == names["description"] else (POLYLINE_LABEL,)
         metrics = segment_metrics(series, scored)
+        trials = _trials(data["descriptions"], series, scored, notes)
     except ValueError as error:
         raise BagReadError(f"{bag}: cannot score the run ({error})") from None
-    return Run(bag, _bag_name(bag), label, source, geometry, series, metrics, tuple(notes))
+    return Run(
+        bag, _bag_name(bag), label, source, geometry, series, metrics, tuple(notes), trials
+    )
+
+
+def _trials(
+    descriptions: list[str], series: RunSeries, scored: Sequence[str], notes: list[str]
+) -> tuple[SegmentMetrics, ...]:
+    """The statistics per trial when the path description says the path was repeated."""
+    if not descriptions:
+        return ()
+    try:
+        description = json.loads(descriptions[-1])
+        trials = description.get("trials")
+        if not trials:
+            return ()
+        plan = TrialPlan.from_dict(trials)
+        rate = float(description["sample_rate"])
+        first_ns = int(description["t0_ns"]) + round(plan.first_sample(rate) * 1e9 / rate)
+    except (ValueError, KeyError, TypeError, AttributeError) as error:
+        notes.append(f"trials not scored: {error}")
+        return ()
+    if plan.repetitions < 2:
+        return ()
+    trial_ns = plan.samples_per_trial(rate) * 1e9 / rate
+    return tuple(trial_metrics(series, first_ns, trial_ns, plan.repetitions, scored))
 
 
 def _collect(reader: BagReader, bag: Path, names: dict[str, str]) -> dict[str, list[Any]]:
@@ -484,6 +514,15 @@ def write_markdown(
             lines += [f"Aligned time series: [{csv_files[slug]}]({csv_files[slug]})", ""]
         if slug in xy_notes:
             lines += [xy_notes[slug], ""]
+        if run.trials:
+            lines += _table(
+                ["trial", "max ε (nm)", "RMS ε (nm)", "max abs e_x (nm)", "max abs e_y (nm)"],
+                [
+                    [m.label.split()[-1], _nm(m.contour_max), _nm(m.contour_rms),
+                     _nm(m.axial_x_max), _nm(m.axial_y_max)]
+                    for m in run.trials
+                ],
+            ) + [""]
         lines += [f"![{name}]({name})" for name in figures.get(slug, [])]
     if "" in figures:
         lines += ["", "## Comparison", ""] + [f"![{name}]({name})" for name in figures[""]]
@@ -871,6 +910,26 @@ def plot_run(
     return names
 
 
+def plot_convergence(run: Run, out: Path, slug: str) -> str:
+    """Max and RMS contour error per trial of a repeated path (learning convergence)."""
+    plt = _plot_module()
+    trial = np.arange(len(run.trials))
+    figure, axes = plt.subplots(figsize=(6.4, 3.6))
+    axes.plot(trial, [m.contour_max * 1e9 for m in run.trials], "o-", label="max ε")
+    axes.plot(trial, [m.contour_rms * 1e9 for m in run.trials], "s-", label="RMS ε")
+    axes.set_xlabel("trial")
+    axes.set_ylabel("contour error (nm)")
+    axes.set_ylim(bottom=0.0)
+    axes.set_title(f"{run.label}: contour error per trial")
+    axes.grid(True, alpha=0.3)
+    axes.legend()
+    figure.tight_layout()
+    name = f"{slug}_convergence.png"
+    figure.savefig(out / name, dpi=120)
+    plt.close(figure)
+    return name
+
+
 def plot_comparison(runs: Sequence[Run], out: Path) -> list[str]:
     """Contour error of every run over time since its first scored sample; max/RMS bars per run."""
     plt = _plot_module()
@@ -922,6 +981,8 @@ def write_report(
     for run, slug in zip(runs, _unique_slugs(runs)):
         view = xy_view(run, magnification)
         figures[slug] = plot_run(run, out, slug, magnification, view)
+        if run.trials:
+            figures[slug].append(plot_convergence(run, out, slug))
         xy_notes[slug] = xy_note(view)
         if export_csv:
             csv_files[slug] = f"{slug}.csv"

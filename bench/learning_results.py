@@ -1,0 +1,103 @@
+# SPDX-License-Identifier: Apache-2.0
+"""
+Issue #20's results through the nodes: learning per trial, worst over seeds, lockstep, composed.
+
+Each configuration runs the real nodes (``ccc_bringup.demo``'s composed lockstep run: trajectory
+publisher with ``repetitions``, controller with the designed parameters and the ``ilc_*`` ones,
+stage driver with the noise-shaped DAC output, recorder) per seed; ``ccc_report`` scores each
+trial of the bag (``Run.trials``). Prints and writes per trial the worst and mean max / RMS
+contour error.
+
+    python bench/learning_results.py --seeds 5 --out out/learning   # results.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import shutil
+import sys
+from typing import Any
+
+import numpy as np
+
+from ccc_bringup.demo import controller_file_values, run_all_composed, RunSettings
+from ccc_common.config import config_file
+from ccc_tools.report import load_run
+
+DESIGNED = config_file("ccc_commission", "designed_controller.yaml")
+CIRCLE_10 = {"diameter": 8e-7, "frequency": 10.0}
+CIRCLE_50 = {"diameter": 8e-7, "frequency": 50.0}
+OFF_MODEL = {  # the learning model 20 % / 10 % off the stage: the controller's plant_* moved
+    f"plant_{name}_{axis}": value
+    for axis in "xy"
+    for name, value in (("gain", 6e-6 * 1.2), ("resonance", 400.0 * 1.1))
+}
+#: name -> (trajectory publisher values, controller values, trials)
+CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
+    "10 Hz, ILC 0.5": (CIRCLE_10, {"ilc_enabled": True, "ilc_gain": 0.5}, 10),
+    "10 Hz, model inverse": (CIRCLE_10, {"model_inverse_feedforward": True}, 2),
+    "50 Hz, model inverse": (CIRCLE_50, {"model_inverse_feedforward": True}, 2),
+    "50 Hz, ILC 0.5 + model inverse": (
+        CIRCLE_50, {"ilc_enabled": True, "ilc_gain": 0.5, "model_inverse_feedforward": True}, 12
+    ),
+    "10 Hz, CCILC 0.25 + 0.25": (
+        CIRCLE_10, {"ilc_enabled": True, "ilc_gain": 0.25, "ilc_contour_gain": 0.25}, 10
+    ),
+    "10 Hz, ILC 0.5, model 20 %/10 % off": (
+        CIRCLE_10, {"ilc_enabled": True, "ilc_gain": 0.5, **OFF_MODEL}, 10
+    ),
+    "50 Hz, CCILC 0.25 + 0.25 + model inverse": (
+        CIRCLE_50,
+        {"ilc_enabled": True, "ilc_gain": 0.25, "ilc_contour_gain": 0.25,
+         "model_inverse_feedforward": True},
+        12,
+    ),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=Path("out/learning"))
+    parser.add_argument("--only", help="run only configurations whose name contains this")
+    parser.add_argument("--stage-model", type=Path, help="the stage the driver runs")
+    parser.add_argument("--design", type=Path, default=Path(DESIGNED))
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    designed = controller_file_values(args.design)
+    rows = []
+    for name, (path_values, learning, trials) in CONFIGURATIONS.items():
+        if args.only and args.only not in name:
+            continue
+        per_seed = []
+        for seed in range(args.seeds):
+            values = {
+                "ccc_controller": {**designed, **learning},
+                "trajectory_publisher": {**path_values, "repetitions": trials},
+                "stage_driver": {"dac_noise_shaping": True},
+            }
+            settings = RunSettings(1000.0, seed, args.stage_model, values)
+            (bag,) = run_all_composed(args.out / "bags", settings, ("line_circle",),
+                                      ("pi+ccc",), False)
+            per_seed.append([(t.contour_max * 1e9, t.contour_rms * 1e9)
+                             for t in load_run(bag).trials])
+            shutil.rmtree(bag)
+        maxes = np.array([[m for m, _ in seed] for seed in per_seed])
+        rmss = np.array([[r for _, r in seed] for seed in per_seed])
+        row = {
+            "configuration": name,
+            "max_worst_nm": maxes.max(axis=0).round(2).tolist(),
+            "max_mean_nm": maxes.mean(axis=0).round(2).tolist(),
+            "rms_worst_nm": rmss.max(axis=0).round(3).tolist(),
+            "rms_mean_nm": rmss.mean(axis=0).round(3).tolist(),
+        }
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        (args.out / "results.json").write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
