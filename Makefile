@@ -8,6 +8,8 @@ WS := ccc_ws
 OUT ?= out
 RATE ?= 1000
 PROGRAM ?= examples/lettering.ngc
+# extra node parameters for demo/program runs: SET="--set trajectory_publisher:max_acceleration:=1e-2"
+SET ?=
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 ENV = source $(VENV)/bin/activate && export AMENT_PREFIX_PATH=$$VIRTUAL_ENV && source $(WS)/install/setup.bash
@@ -39,11 +41,11 @@ $(BUILT): $(STAMP) $(BUILD_INPUTS)
 
 # The main job: the paper's experiment on the simulated stage, through the real nodes.
 demo: build
-	$(ENV) && python -m ccc_bringup.demo --out $(OUT) --rate $(RATE)
+	$(ENV) && python -m ccc_bringup.demo --out $(OUT) --rate $(RATE) $(SET)
 
 # A program (G-code or CSV, PROGRAM=...) through the nodes, PI vs PI + cross-coupling, reported.
 program: build
-	$(ENV) && python -m ccc_bringup.demo --path-file $(PROGRAM) --out $(OUT)/program --rate $(RATE)
+	$(ENV) && python -m ccc_bringup.demo --path-file $(PROGRAM) --out $(OUT)/program --rate $(RATE) $(SET)
 
 # Commission a stage (here the simulated examples/stage_variant.yaml) through the driver:
 # identification, design from the identified model, the experiment with shipped vs designed gains.

@@ -44,10 +44,11 @@ DESIGNED = config_file("ccc_commission", "designed_controller.yaml")
 
 def build(args: argparse.Namespace) -> Any:
     if args.raster:
-        lines = 20
+        # 21 lines of 20 um, 1 um apart, at `--raster` lines per second on the lines; the
+        # turnarounds' v^2 / R must be allowed (R = 0.5 um)
         params = RasterParams(
-            lines=lines, line_length=20e-6, line_spacing=20e-6 / (lines - 1),
-            speed=20e-6 * args.raster,
+            lines=21, line_length=20e-6, line_spacing=1e-6, speed=20e-6 * args.raster,
+            max_acceleration=10.0,
         )
         return build_path("raster", params)
     return build_path(

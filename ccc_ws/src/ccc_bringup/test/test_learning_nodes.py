@@ -26,16 +26,20 @@ def test_learning_through_the_nodes_equals_the_core_and_lowers_the_error(tmp_pat
     from ccc_bringup import demo
     from ccc_tools import report
 
-    designed = demo.controller_file_values(
-        config_file("ccc_commission", "designed_controller.yaml")
-    )
-    values = {
-        "ccc_controller": {**designed, **LEARNING},
-        "trajectory_publisher": {**PATH, "settle_duration": 0.2, "repetitions": TRIALS},
-        "stage_driver": {"dac_noise_shaping": True},
-    }
-    settings = demo.RunSettings(1000.0, 0, None, values)
-    (bag,) = demo.run_all_composed(tmp_path, settings, ("line_circle",), ("pi+ccc",), False)
+    design = config_file("ccc_commission", "designed_controller.yaml")
+    designed = demo.controller_file_values(design)
+    # as a user types it: every value through --set, as ccc_bringup takes it
+    sets = [f"trajectory_publisher:{name}:={value}" for name, value in PATH.items()]
+    sets += [
+        "trajectory_publisher:settle_duration:=0.2",
+        f"trajectory_publisher:repetitions:={TRIALS}",
+    ]
+    sets += [f"ccc_controller:{name}:={str(value).lower()}" for name, value in LEARNING.items()]
+    arguments = ["--out", str(tmp_path), "--preset", "line_circle", "--controller", "pi+ccc",
+                 "--controller-params", str(design), "--noise-shaping"]
+    assert demo.main(arguments + [item for value in sets for item in ("--set", value)]) == 0
+    bag = tmp_path / "line_circle_pi_ccc"
+    assert "convergence" in (tmp_path / "report.md").read_text()
     through_nodes = report.load_run(bag).trials
     assert len(through_nodes) == TRIALS
 
@@ -60,3 +64,12 @@ def test_learning_through_the_nodes_equals_the_core_and_lowers_the_error(tmp_pat
     # the first trial is feedback alone; the learned feed-forward takes the RMS error down
     rms_nm = [trial.contour_rms * 1e9 for trial in through_nodes]
     assert rms_nm[-1] < 0.9 * rms_nm[0], rms_nm
+
+
+def test_demo_set_refuses_what_it_cannot_pass_on(capsys):
+    from ccc_bringup import demo
+
+    assert demo.main(["--set", "ccc_controler:ilc_gain:=0.5"]) == 1
+    assert "unknown node(s) ['ccc_controler']" in capsys.readouterr().err
+    assert demo.main(["--set", "ccc_controller:ilc_gain=0.5"]) == 1
+    assert "expected NODE:PARAMETER:=VALUE" in capsys.readouterr().err

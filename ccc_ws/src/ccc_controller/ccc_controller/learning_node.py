@@ -30,6 +30,7 @@ from ccc_common.ros_parameters import declare_table, install_validated_parameter
 from ccc_controller.learning import (
     CompletedTrial,
     LearningFilter,
+    LearningGains,
     load_table,
     model_inverse_feedforward,
     save_table,
@@ -189,21 +190,19 @@ class NodeLearning:
                 f"trial {summary.trial}: {summary.missing} samples missed, not learned from"
             )
             return
-        learning_filter = LearningFilter(
-            loops_from_parameters(self._law_values(), self.dt),
-            self.dt,
-            self.settings.gains,
-            len(completed.error),
-        )
+        law, gains = self._law_values(), self.settings.gains
         if self._workers is None:
-            self._install(self._timed_update(learning_filter, completed))
+            self._install(self._timed_update(law, gains, completed))
         else:
-            self._pending = self._workers.submit(self._timed_update, learning_filter, completed)
+            self._pending = self._workers.submit(self._timed_update, law, gains, completed)
 
     def _timed_update(
-        self, learning_filter: LearningFilter, completed: CompletedTrial
+        self, law: Mapping[str, Any], gains: LearningGains, completed: CompletedTrial
     ) -> np.ndarray:
+        """The next table (the filter's responses are evaluated here too: ~5 ms a 3.6 s trial)."""
         start = time.perf_counter()
+        loops = loops_from_parameters(law, self.dt)
+        learning_filter = LearningFilter(loops, self.dt, gains, len(completed.error))
         table = learning_filter.update(completed.table, completed.error, completed.contour)
         self.update_seconds.append(time.perf_counter() - start)
         if self.settings.save_file:
