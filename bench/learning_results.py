@@ -57,6 +57,35 @@ CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
 }
 
 
+def plot(rows: list[dict[str, Any]], target: Path) -> None:
+    """Worst (solid) and mean (dashed) max contour error per trial, one line per configuration."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for row in rows:
+        if len(row["max_worst_nm"]) < 3:
+            continue
+        panel = axes[0] if row["configuration"].startswith("10 Hz") else axes[1]
+        trials = np.arange(len(row["max_worst_nm"]))
+        (line,) = panel.plot(trials, row["max_worst_nm"], "o-", label=row["configuration"])
+        panel.plot(trials, row["max_mean_nm"], "--", color=line.get_color())
+    for panel, title, goal in ((axes[0], "800 nm circle, 10 Hz", 5.0),
+                               (axes[1], "800 nm circle, 50 Hz", 10.0)):
+        panel.axhline(goal, color="k", lw=0.8, ls=":", label=f"goal {goal:g} nm")
+        panel.set_title(f"{title}: worst (solid) / mean (dashed) of the seeds", fontsize=9)
+        panel.set_xlabel("trial")
+        panel.set_ylabel("max contour error (nm)")
+        panel.set_ylim(bottom=0.0)
+        panel.grid(True, alpha=0.3)
+        panel.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(target, dpi=90)
+    plt.close(figure)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=5)
@@ -64,8 +93,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", help="run only configurations whose name contains this")
     parser.add_argument("--stage-model", type=Path, help="the stage the driver runs")
     parser.add_argument("--design", type=Path, default=Path(DESIGNED))
+    parser.add_argument("--plot", type=Path, help="only draw the figure from OUT/results.json")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.plot:
+        plot(json.loads((args.out / "results.json").read_text()), args.plot)
+        return 0
     designed = controller_file_values(args.design)
     rows = []
     for name, (path_values, learning, trials) in CONFIGURATIONS.items():
@@ -96,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
         (args.out / "results.json").write_text(json.dumps(rows, indent=1))
+    plot(rows, args.out / "convergence.png")
     return 0
 
 

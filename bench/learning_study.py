@@ -48,13 +48,13 @@ def build(args: argparse.Namespace) -> Any:
         # turnarounds' v^2 / R must be allowed (R = 0.5 um)
         params = RasterParams(
             lines=21, line_length=20e-6, line_spacing=1e-6, speed=20e-6 * args.raster,
-            max_acceleration=10.0,
+            max_acceleration=10.0, overscan=args.overscan,
         )
         return build_path("raster", params)
     return build_path(
         "line_circle",
         PresetParams(diameter=args.diameter, frequency=args.frequency, turns=args.turns,
-                     line_duration=args.line_duration),
+                     line_duration=args.line_duration, profile=args.profile),
     )
 
 
@@ -91,7 +91,8 @@ def run_one(args: argparse.Namespace, seed: int) -> list[dict[str, float]]:
     stage = StageParams.from_yaml(args.stage or default_stage_yaml())
     output = driver_output(stage, args.shaping_frequency or stage.resonance_hz, 1.0 / rate)
     rows = run_trials(
-        build(args), args.trials, values, learning, stage, rate, seed, output, model_values
+        build(args), args.trials, values, learning, stage, rate, seed, output, model_values,
+        args.true_position,
     )
     return [{"max": r.contour_max * 1e9, "rms": r.contour_rms * 1e9,
              "axial": max(r.axial_x_max, r.axial_y_max) * 1e9} for r in rows]
@@ -103,7 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--diameter", type=float, default=800e-9)
     parser.add_argument("--turns", type=int, default=4)
     parser.add_argument("--line-duration", type=float, default=2.0)
+    parser.add_argument("--profile", default="constant", choices=("constant", "smooth"),
+                        help="speed profile of line and circle (smooth: no velocity step)")
     parser.add_argument("--raster", type=float, help="lines per second of a 20 x 20 um raster")
+    parser.add_argument("--overscan", type=float, default=1e-6, help="raster overscan (m)")
     parser.add_argument("--trials", type=int, default=10)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--rate", type=float, default=1000.0)
@@ -117,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--shaping-frequency", type=float)
     parser.add_argument("--model-error", type=float, nargs=2, metavar=("GAIN", "RESONANCE"),
                         help="the learning model's plant_* times these (the stage is unchanged)")
+    parser.add_argument("--true-position", action="store_true",
+                        help="score the noise-free simulated position (the sensor's share)")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args(argv)
     dt = 1.0 / args.rate

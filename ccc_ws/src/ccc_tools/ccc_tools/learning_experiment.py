@@ -50,6 +50,7 @@ def run_trials(
     seed: int = 0,
     output: Optional[Callable[[np.ndarray], np.ndarray]] = None,
     model_values: Optional[Mapping[str, Any]] = None,
+    true_position: bool = False,
 ) -> list[SegmentMetrics]:
     """
     Scored statistics per trial of ``path`` repeated ``repetitions`` times.
@@ -57,7 +58,9 @@ def run_trials(
     ``law_values``: the controller's parameters (``with_defaults`` applied); ``learning_values``:
     its ``ilc_*`` / ``model_inverse_feedforward`` parameters; ``model_values``: the parameters
     the learning model is built from when they differ from the law's (a model off the stage);
-    ``output``: what the driver does to a command before the stage (None: nothing).
+    ``output``: what the driver does to a command before the stage (None: nothing);
+    ``true_position``: score the noise-free simulated position instead of the measured one (what
+    the sensor's noise and quantisation add to the figures).
     """
     dt = 1.0 / rate
     config, gains = config_and_gains_from_parameters(law_values, dt)
@@ -82,9 +85,10 @@ def run_trials(
     learning = TrialLearning(TrialClock(first_ns, rate, samples, plan.repetitions), table)
     learning_filter = LearningFilter(loops, dt, settings.gains, samples)
     plant = PiezoStage(stage, rate, batch=1, seed=seed)
-    measured = np.empty((n, 2))
+    measured, true = np.empty((n, 2)), np.empty((n, 2))
     apply = settings.enabled or settings.model_inverse
     for k in range(n):
+        true[k] = plant.true_position[0]
         measured[k] = plant.measure()[0]
         out = law.step(
             ref.position[k], ref.velocity[k], ref.tangent[k], ref.curvature[k], measured[k]
@@ -102,6 +106,6 @@ def run_trials(
                 )
             command = np.clip(command + learned, config.u_min, config.u_max)
         plant.step(output(command) if output is not None else command)
-    series = align_run(repeated, ref.t_ns, measured)
+    series = align_run(repeated, ref.t_ns, true if true_position else measured)
     trial_ns = samples * NS_PER_S / rate
     return trial_metrics(series, first_ns, trial_ns, plan.repetitions, SCORED_LABELS)
