@@ -29,6 +29,10 @@ from ccc_tools.report import load_run
 DESIGNED = config_file("ccc_commission", "designed_controller.yaml")
 CIRCLE_10 = {"diameter": 8e-7, "frequency": 10.0}
 CIRCLE_50 = {"diameter": 8e-7, "frequency": 50.0}
+#: the same circle with its speed ramped in and out (profile smooth): no velocity step at the
+#: corner, which no feed-forward band-limited below the resonance can follow
+SMOOTH_50 = {**CIRCLE_50, "profile": "smooth"}
+SMOOTH_100 = {"diameter": 8e-7, "frequency": 100.0, "profile": "smooth"}
 OFF_MODEL = {  # the learning model 20 % / 10 % off the stage: the controller's plant_* moved
     f"plant_{name}_{axis}": value
     for axis in "xy"
@@ -47,6 +51,28 @@ CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
     ),
     "10 Hz, ILC 0.5, model 20 %/10 % off": (
         CIRCLE_10, {"ilc_enabled": True, "ilc_gain": 0.5, **OFF_MODEL}, 10
+    ),
+    "50 Hz smooth, model inverse": (SMOOTH_50, {"model_inverse_feedforward": True}, 2),
+    "50 Hz smooth, ILC 0.5 + model inverse": (
+        SMOOTH_50, {"ilc_enabled": True, "ilc_gain": 0.5, "model_inverse_feedforward": True}, 15
+    ),
+    "50 Hz smooth, CCILC 0.25 + 0.25 + model inverse": (
+        SMOOTH_50,
+        {"ilc_enabled": True, "ilc_gain": 0.25, "ilc_contour_gain": 0.25,
+         "model_inverse_feedforward": True},
+        15,
+    ),
+    "100 Hz smooth, ILC 0.5 + model inverse, Q 250 Hz": (
+        SMOOTH_100,
+        {"ilc_enabled": True, "ilc_gain": 0.5, "model_inverse_feedforward": True,
+         "ilc_q_cutoff": 250.0},
+        12,
+    ),
+    "100 Hz smooth, CCILC 0.25 + 0.25 + model inverse, Q 250 Hz": (
+        SMOOTH_100,
+        {"ilc_enabled": True, "ilc_gain": 0.25, "ilc_contour_gain": 0.25,
+         "model_inverse_feedforward": True, "ilc_q_cutoff": 250.0},
+        12,
     ),
     "50 Hz, CCILC 0.25 + 0.25 + model inverse": (
         CIRCLE_50,
@@ -68,7 +94,10 @@ def plot(rows: list[dict[str, Any]], target: Path) -> None:
     for row in rows:
         if len(row["max_worst_nm"]) < 3:
             continue
-        panel = axes[0] if row["configuration"].startswith("10 Hz") else axes[1]
+        name = row["configuration"]
+        panel = axes[0] if name.startswith("10 Hz") else axes[1] if name.startswith("50") else None
+        if panel is None:
+            continue
         trials = np.arange(len(row["max_worst_nm"]))
         (line,) = panel.plot(trials, row["max_worst_nm"], "o-", label=row["configuration"])
         panel.plot(trials, row["max_mean_nm"], "--", color=line.get_color())

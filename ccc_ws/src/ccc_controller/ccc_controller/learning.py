@@ -7,7 +7,7 @@ the law's command at sample ``m`` of trial ``j`` (ccc_paths.repetition: every tr
 reference at the same sample). Per axis, with ``e`` the axial error and ``eps`` the contour-error
 vector (``eps_vec = eps_n n``, m) recorded over trial ``j``, the update between trials is
 
-    u_{j+1} = Q[u_j + g_a L_a e_j + g_c L_n eps_j]                         (V)
+    u_{j+1} = W Q[u_j + g_a L_a e_j + g_c L_n eps_j]                       (V)
 
 (Barton & Alleyne, IEEE TCST 16(6), 2008: per-axis ILC with ``g_c = 0``, cross-coupled ILC with
 ``g_c > 0``, which learns on the contour error only and so adds stiffness along the path normal).
@@ -28,7 +28,9 @@ vector (``eps_vec = eps_n n``, m) recorded over trial ``j``, the update between 
   hide). ``L`` is infinite at DC (``S`` has the integrator's zero): the mean is left to the
   integrator.
 - **Robustness filter** ``Q``: zero phase, ``|Q| = 1 / (1 + (tan(w dt / 2) / tan(w_c dt / 2))^8)``,
-  the magnitude of a 4th-order Butterworth run forwards and backwards (cut-off ``w_c``: -6 dB).
+  the magnitude of a 4th-order Butterworth run forwards and backwards (cut-off ``w_c``: -6 dB),
+  times a 2nd-order high-pass at :data:`HIGH_PASS_HZ`.
+- **Taper** ``W`` (:func:`trial_taper`): 0 at the trial's ends, 1 inside; the ends are dwells.
 
 **Convergence.** On the true loop ``P' S'`` the error of the next trial is, per frequency,
 ``E_{j+1} = Q (1 - D) E_j`` plus what the trial does not repeat, with ``D = g_a P'S'/(P S)_a``
@@ -47,7 +49,8 @@ static inverse and ``kvel dP/dt``; the rest of the inverse of the model is added
 
 ``s_0 = 1/g`` with the inverse hysteresis on (it holds the static inverse), else ``kpos``; ``T_1 =
 dt/2 + 2 zeta / w_n + delay`` is the model's own first-order lag, so velocity feed-forward beyond
-it (an amplifier lag the model does not hold) is kept.
+it (an amplifier lag the model does not hold) is kept. A path run once is not periodic: this one
+FFT is taken over the trial padded with its end values (:data:`PAD_SECONDS` each side).
 """
 
 from __future__ import annotations

@@ -164,6 +164,12 @@ def learning_problem(
 ) -> Optional[str]:
     """Why this learning set cannot be used with this law (bound included), or None."""
     settings = settings_from_parameters(values)
+    nyquist = 0.5 / dt
+    if not settings.gains.q_cutoff_hz < nyquist:
+        return (
+            f"ilc_q_cutoff {settings.gains.q_cutoff_hz:g} Hz must be below the Nyquist frequency "
+            f"{nyquist:g} Hz"
+        )
     if not settings.enabled:
         return None
     return gains_problem(
