@@ -213,7 +213,7 @@ def test_a_preset_longer_than_the_sample_limit_is_refused_with_its_count():
 
 def test_a_parameter_storm_is_refused_beyond_the_stated_rate_and_the_loop_goes_on(suite):
     """
-    Item 5: 200 valid kp_x/ki_x requests at once (a storm no client pacing can soften).
+    Item 5: 200 valid kp_x/ki_x requests, ten at a time (400 sets in well under 18 s).
 
     Sets beyond 20 per second (bursts of 40) are refused at once with the rate in the reason;
     the accepted ones apply; the values read back are the last accepted; the loop keeps running.
@@ -228,14 +228,18 @@ def test_a_parameter_storm_is_refused_beyond_the_stated_rate_and_the_loop_goes_o
     assert service.wait_for_service(timeout_sec=10.0)
     samples_before = int(controller_status(arrays)["samples"])
     kp_values = [float(10 * (i + 1)) for i in range(200)]
-    futures = [
-        service.call_async(SetParameters.Request(parameters=[
-            ParameterMsg(name="kp_x", value=parameter_value(kp)),
-            ParameterMsg(name="ki_x", value=parameter_value(5.0e6)),
-        ]))
-        for kp in kp_values
-    ]
-    wait_until(lambda: all(f.done() for f in futures), 60.0, "every answer")
+    futures = []
+    for batch in range(0, len(kp_values), 10):
+        # ten at a time: a service client's requests are kept 10 deep, and more sent at once can
+        # be overwritten before the node takes them (a DDS history, not the node's refusal)
+        futures += [
+            service.call_async(SetParameters.Request(parameters=[
+                ParameterMsg(name="kp_x", value=parameter_value(kp)),
+                ParameterMsg(name="ki_x", value=parameter_value(5.0e6)),
+            ]))
+            for kp in kp_values[batch:batch + 10]
+        ]
+        wait_until(lambda: all(f.done() for f in futures), 30.0, "the answers")
     results = [f.result().results for f in futures]
     accepted = [kp for kp, (kp_result, _) in zip(kp_values, results) if kp_result.successful]
     refused = [r for pair in results for r in pair if not r.successful]
@@ -299,26 +303,30 @@ def ros2(env, *args: str, timeout: float = 60.0) -> str:
 
 
 def test_an_empty_or_unknown_parameter_name_is_refused_naming_it(tmp_path):
-    """Item 10, through ``ros2 param set`` on all four nodes (the recorder included)."""
+    """Item 10: on all four nodes (the recorder included), and through ``ros2 param set``."""
     env = private_ros_env()
+    client = GraphClient(env)
     processes = start_suite(env=env, echo=False, record=str(tmp_path / "bag"))
     try:
         nodes = ["/bag_recorder", "/trajectory_publisher", "/ccc_controller", "/stage_driver"]
         for node in nodes:
-            wait_until(
-                lambda: node in ros2(env, "node", "list", "--no-daemon", "--spin-time", "2"),
-                40.0, f"{node} in the graph",
-            )
-        for node in nodes:
-            empty = ros2(env, "param", "set", "--no-daemon", node, "", "1.0")
-            assert (f"Setting parameter failed: '' (an empty name) is not a parameter of {node}; "
-                    f"nothing changed (see: ros2 param list {node})") in empty, empty
-            unknown = ros2(env, "param", "set", "--no-daemon", node, "no_such_gain", "1.0")
-            assert f"'no_such_gain' is not a parameter of {node}" in unknown, unknown
+            wait_until(lambda: node in [f"/{n}" for n in client.node.get_node_names()], 40.0,
+                       f"{node} in the graph")
+            for name in ("", "no_such_gain"):
+                (result,) = client.set_parameters(node, {name: 1.0})
+                described = "'' (an empty name)" if not name else f"'{name}'"
+                assert not result.successful and result.reason == (
+                    f"{described} is not a parameter of {node}; nothing changed "
+                    f"(see: ros2 param list {node})"
+                ), result.reason
+        empty = ros2(env, "param", "set", "--no-daemon", "/ccc_controller", "", "1.0")
+        assert ("Setting parameter failed: '' (an empty name) is not a parameter of "
+                "/ccc_controller") in empty, empty
         listed = ros2(env, "param", "get", "--no-daemon", "/ccc_controller", "")
         assert "Parameter not set" in listed, listed  # nothing was set under the empty name
     finally:
         stop_all(processes)
+        client.close()
 
 
 @pytest.mark.parametrize("namespace", ["stage-2", "st age", "2stage", "a//b", "ns/../x", "a.b",
