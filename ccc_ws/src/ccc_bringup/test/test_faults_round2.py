@@ -371,20 +371,18 @@ def test_a_cut_bag_is_reported_with_the_messages_lost_and_ccc_reindex(tmp_path):
 
     env = private_ros_env()
     bag = tmp_path / "run"
-    client = GraphClient(env)
-    arrays = client.collect(DiagnosticArray, "/diagnostics", 50)
     processes = start_suite(env=env, echo=False, record=str(bag))
     try:
-        wait_until(
-            lambda: controller_status(arrays).get("message") == "controlling", 40.0, "controlling"
-        )
-        time.sleep(8.0)  # well into the path's scored segments
+        publisher = by_name(processes, "trajectory_publisher")[0]
+        wait_for_line(publisher, "published path", 40.0, "the path")
+        start_s = float(re.search(r"starting at t=([0-9.]+) s", output_of(publisher)).group(1))
+        # well into the path's scored segments (ROS time is wall time in real time)
+        wait_until(lambda: time.time() > start_s + 8.0, 60.0, "8 s of the path")
     finally:
         stop_all(processes)
-        client.close()
     mcap = next(bag.glob("*.mcap"))
     with open(mcap, "r+b") as stream:
-        stream.truncate(int(mcap.stat().st_size * 0.85))
+        stream.truncate(int(mcap.stat().st_size * 0.9))
     with open_bag(bag) as reader:
         readable = reader.info.message_count
 
