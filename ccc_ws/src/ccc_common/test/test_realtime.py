@@ -376,3 +376,40 @@ def test_the_lateness_histogram_bounds_each_quantile_by_a_bin_edge() -> None:
     edge = realtime.LatenessHistogram()
     edge.add(100_000)  # exactly 100 us is within 100 us
     assert realtime.histogram_counts(edge.to_json())[3] == 1
+
+
+def test_the_real_os_calls_are_made_with_the_right_arguments(monkeypatch) -> None:
+    """The real OsCalls, with os, ctypes and resource patched: what reaches the kernel."""
+    import ctypes
+    import os
+
+    calls: list = []
+    monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cores: calls.append(
+        ("affinity", tid, set(cores))))
+    monkeypatch.setattr(os, "sched_getaffinity", lambda tid: {0, 1})
+    monkeypatch.setattr(os, "sched_setscheduler", lambda tid, policy, param: calls.append(
+        ("scheduler", tid, policy, param.sched_priority)))
+    monkeypatch.setattr(os, "sched_getscheduler", lambda tid: SCHED_OTHER)
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (INFINITY, INFINITY))
+
+    class Libc:
+        """libc's mlockall, recorded."""
+
+        def mlockall(self, flags: int) -> int:
+            calls.append(("mlockall", flags))
+            return 0
+
+    monkeypatch.setattr(ctypes, "CDLL", lambda *args, **kwargs: Libc())
+    outcome = apply_policy(RealtimePolicy(priority=70, cpu_affinity=(1,), lock_memory=True))
+    assert calls == [("affinity", 0, {1}), ("mlockall", MCL_CURRENT | MCL_FUTURE),
+                     ("scheduler", 0, SCHED_FIFO, 70)]
+    assert outcome.problems == [] and outcome.fifo and outcome.memory_locked
+
+    def refuse(tid, policy, param):
+        raise PermissionError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    monkeypatch.setattr(resource, "getrlimit", lambda which: (0, 0))
+    monkeypatch.setattr(OsCalls, "capabilities", lambda self: 0)
+    outcome = apply_policy(RealtimePolicy(priority=70))
+    assert not outcome.fifo and "no CAP_SYS_NICE and the rtprio limit is 0" in outcome.problems[0]
