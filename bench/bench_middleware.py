@@ -54,12 +54,12 @@ def cpu_seconds(pids: Sequence[int]) -> float:
     return total / CLOCK_TICKS
 
 
-def driver_reports(arrays: list) -> list[dict[str, str]]:
+def driver_reports(arrays: list, name: str = "/stage_driver: stage") -> list[dict[str, str]]:
     return [
         {kv.key: kv.value for kv in status.values}
         for array in list(arrays)
         for status in array.status
-        if status.name == "/stage_driver: stage"
+        if status.name == name
     ]
 
 

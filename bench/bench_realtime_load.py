@@ -88,22 +88,29 @@ def _writer(folder: str) -> None:
 
 
 @contextmanager
-def load(cores: int) -> Iterator[str]:
-    """A CPU hog per core, allocation churn and file I/O, stopped (by our own pids) on exit."""
+def load(cores: int, cpu_only: bool = False) -> Iterator[str]:
+    """
+    A CPU hog per core, allocation churn and file I/O, stopped (by our own pids) on exit.
+
+    ``cpu_only``: the hogs alone.
+    """
     folder = tempfile.mkdtemp(prefix="ccc_load_")
     processes: list[subprocess.Popen] = []
     if shutil.which("stress-ng"):
-        what = (f"stress-ng --cpu {cores} --vm 1 --vm-bytes 128M --hdd 1 --hdd-bytes 128M "
-                f"(nice 0)")
+        extra = [] if cpu_only else ["--vm", "1", "--vm-bytes", "128M", "--hdd", "1",
+                                     "--hdd-bytes", "128M"]
+        argv = ["stress-ng", "--cpu", str(cores), *extra]
+        what = " ".join(argv) + " (nice 0)"
         processes.append(subprocess.Popen(
-            ["stress-ng", "--cpu", str(cores), "--vm", "1", "--vm-bytes", "128M", "--hdd", "1",
-             "--hdd-bytes", "128M", "--temp-path", folder, "--quiet"],
+            argv + ["--temp-path", folder, "--quiet"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
     else:
-        what = f"{cores} Python spinners, a 64 MiB allocation churn and a file writer (fsync)"
+        what = f"{cores} Python spinners" + (
+            "" if cpu_only else ", a 64 MiB allocation churn and a file writer (fsync)")
         code = "import sys; sys.path.insert(0, {!r}); import bench_realtime_load as b; b.{}"
         here = str(Path(__file__).resolve().parent)
-        for role in ["_spinner()"] * cores + ["_churner()", f"_writer({folder!r})"]:
+        others = [] if cpu_only else ["_churner()", f"_writer({folder!r})"]
+        for role in ["_spinner()"] * cores + others:
             processes.append(subprocess.Popen(
                 [sys.executable, "-c", code.format(here, role)], start_new_session=True))
     try:
@@ -267,10 +274,14 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
     from ccc_paths.reference_codec import path_span_from_description
 
     env = private_ros_env()
+    # a namespace of its own: another engineer's suite that happens to use the same ROS domain
+    # must not be taken for this one (its /diagnostics status carries its own node names)
+    ns = f"/ccc_load_{os.getpid()}_{time.monotonic_ns() % 10**6}"
     client = GraphClient(env, name="ccc_bench_load")
     arrays = client.collect(DiagnosticArray, "/diagnostics", 10)
-    positions = client.collect(PointStamped, "/stage/position", RECORD) if observe else []
-    descriptions = client.collect(String, "/ccc/path_description", LATCHED)
+    positions = (client.collect(PointStamped, f"{ns}/stage/position", RECORD) if observe
+                 else [])
+    descriptions = client.collect(String, f"{ns}/ccc/path_description", LATCHED)
     sets: dict[str, dict[str, Any]] = {
         "trajectory_publisher": {"sample_rate": rate, "preset": PRESET, "start_delay": 5.0},
         "ccc_controller": {"control_rate": rate},
@@ -282,14 +293,14 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
         for node in ("ccc_controller", "stage_driver"):
             sets[node].update(POLICY)
     if kind == "composed":
-        argv = []
+        argv = ["--namespace", ns]
         for node, values in sets.items():
             for name, value in values.items():
                 text = str(value).lower() if isinstance(value, bool) else str(value)
                 argv += ["--set", f"{node}:{name}:={text}"]
         processes = [start_process("ccc_container", container_command(argv), env, echo=False)]
     else:
-        processes = start_suite(overrides=sets, env=env, echo=False)
+        processes = start_suite(overrides=sets, env=env, echo=False, namespace=ns)
     pids = [p.popen.pid for p in processes]
     marks: list[tuple[dict[str, str], float, float]] = []
     bare = cyclic = None
@@ -304,7 +315,7 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
         end = wall_t0 + run_s
         seen = 0
         while time.time() < end + 1.2:
-            reports = driver_reports(arrays)
+            reports = driver_reports(arrays, f"{ns}/stage_driver: stage")
             for report in reports[seen:]:
                 marks.append((report, time.time(), cpu_seconds(pids)))
             seen = len(reports)
@@ -456,6 +467,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--short", action="store_true", help="composed 1 kHz only")
     parser.add_argument("--only", help="configurations whose label contains this")
     parser.add_argument("--no-load", action="store_true", help="the same runs without the load")
+    parser.add_argument("--cpu-only", action="store_true",
+                        help="the CPU hogs without the allocation churn and the file I/O")
     parser.add_argument("--json", type=Path, help="write every row to this file")
     parser.add_argument("--no-observe", action="store_true",
                         help="skip the observed run (the contour error)")
@@ -492,7 +505,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         runs = [(False, False), (True, False)] + [(True, True)] * (
             not args.no_observe and kind != "nidaqmx")
         for policy, observe in runs:
-            with (nullcontext() if args.no_load else load(cores)) as what:
+            with (nullcontext() if args.no_load else load(cores, args.cpu_only)) as what:
                 if what:
                     print(f"load: {what}", flush=True)
                 if kind == "nidaqmx":
