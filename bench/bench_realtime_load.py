@@ -29,6 +29,7 @@ what lockstep gives.
 
     python bench/bench_realtime_load.py                 # every configuration (about 5 min)
     python bench/bench_realtime_load.py --short         # composed 1 kHz only (about 1.5 min)
+    python bench/bench_realtime_load.py --cpu-only      # the CPU hogs alone (the goals' load)
     python bench/bench_realtime_load.py --only separate --json bench/realtime_load.json
 """
 
