@@ -75,6 +75,9 @@ SENSOR_V_PER_M_DEFAULT = 2.0e5
 #: more), read/wait detected three or more missed clocks. DAQmx reports them as errors by
 #: default (as warnings, positive, with late errors converted to warnings).
 LATE_ERROR_CODES = frozenset({-209800, -209801, -209802, -209803, -200843, -201027})
+#: Late waits forgiven after arming the missed-clock fault, until one is on time: the loop
+#: getting onto a clock that ran on while it was inactive (arm_missed_clock_fault).
+SYNC_WAITS = 3
 
 #: The driver's ROS parameters of this backend and their defaults (the parameter table is built
 #: from these names; settings_from_parameters reads them).
@@ -361,7 +364,7 @@ class NidaqmxBackend:
         self._opened = False
         self._closed = False
         self._late_is_fault = False
-        self._forgive_late = False
+        self._forgive_late = 0  # late waits still forgiven after arming
         self._pipelined = False
         self._write_request: Any = None  # gRPC: the AO write and the AI read, built once
         self._read_request: Any = None
@@ -677,12 +680,15 @@ class NidaqmxBackend:
         """
         ``armed``: a missed sample clock raises :class:`BackendFault` once (the driver's fault).
 
-        The first wait after arming is forgiven: the card's clock ran on while nobody waited
-        (configured but inactive, or after a ramp), so DAQmx reports missed edges for it. A
-        fault disarms (the driver keeps sampling while it ramps to the safe value); so does
-        ``armed=False`` (the driver's ramps: counted only). Unarmed, late waits are counted only.
+        The waits after arming are forgiven until one is on time, at most SYNC_WAITS of them:
+        the card's clock ran on while nobody waited (configured but inactive, or after a ramp),
+        so DAQmx reports missed edges for the first, and a late wait returns at once, off the
+        edges, so over a slow transport the next may be late too. A fault disarms (the driver
+        keeps sampling while it ramps to the safe value); so does ``armed=False`` (the driver's
+        ramps: counted only). Unarmed, late waits are counted only.
         """
-        self._late_is_fault = self._forgive_late = bool(armed)
+        self._late_is_fault = bool(armed)
+        self._forgive_late = SYNC_WAITS if armed else 0
 
     def wait_for_sample_clock(self) -> bool:
         """
@@ -724,7 +730,8 @@ class NidaqmxBackend:
             late, self._late_write = True, False
         if late:
             self.late_sample_clocks += 1
-        forgiven, self._forgive_late = self._forgive_late, False
+        forgiven = late and self._forgive_late > 0
+        self._forgive_late = self._forgive_late - 1 if forgiven else 0
         if late and self._late_is_fault and not forgiven:
             self._late_is_fault = False
             raise BackendFault(

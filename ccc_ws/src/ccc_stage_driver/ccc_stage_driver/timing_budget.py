@@ -18,10 +18,14 @@ after the other (the local driver; gRPC on an emulator's virtual clock)::
     T_min  = t_wake + t_read,hi + T_RESERVE_S                                    [s]
 
 Pipelined (gRPC on a card's clock: the write, the wait and the read in flight together, one
-round trip, :meth:`NidaqmxBackend.pipeline_calls`)::
+round trip, :meth:`NidaqmxBackend.pipeline_calls`; the read's answer comes with the wait's)::
 
     t_wake = t_call,hi + t_margin
-    T_min  = t_wake + t_call,hi / 2 + T_RESERVE_S                                [s]
+    T_min  = t_wake + T_RESERVE_S                                                [s]
+
+The wake-up counts from the wait's answer, which the driver sees half a round trip after the
+edge, and the requests reach the card half a round trip after they leave: hence a whole
+``t_call`` in ``t_wake``.
 
 and ``f_max = 1 / T_min`` (Hz). ``t_call`` is one call's round trip, ``hi`` the HIGH_QUANTILE of
 the measured calls, ``t_margin = max(T_MARGIN_MIN_S, MARGIN_FRACTION * t_call,hi)``.
@@ -180,7 +184,7 @@ def assess(trips: RoundTrips, rate_hz: float, pipelined: bool = False) -> Timing
     margin_s = max(T_MARGIN_MIN_S, MARGIN_FRACTION * call_hi)
     if pipelined:
         wake_early_s = call_hi + margin_s
-        min_period_s = wake_early_s + call_hi / 2.0 + T_RESERVE_S
+        min_period_s = wake_early_s + T_RESERVE_S
     else:
         wake_early_s = write_hi + call_hi + margin_s
         min_period_s = wake_early_s + read_hi + T_RESERVE_S
@@ -199,15 +203,18 @@ def assess(trips: RoundTrips, rate_hz: float, pipelined: bool = False) -> Timing
 
 def wake_early_ns(budget: Optional[TimingBudget], default_ns: int, period_ns: float) -> int:
     """
-    How long before the next edge the driver wakes (ns): t_wake, within the period.
+    How long before the next edge the driver writes at the latest (ns).
 
-    ``default_ns`` without a budget (not measured, or a virtual clock, where the measured calls
-    say nothing of a card's edge). Never more than 90 % of the period, so a wake-up always waits
-    for an edge it can still make.
+    ``t_wake + (T - T_min) / 2``: the period's slack beyond the budget is split between the
+    command's round trip (before the write) and the transport's jitter (after it), since the
+    measured calls say nothing of a stall of either. ``default_ns`` without a budget (not
+    measured, or a virtual clock, where the calls say nothing of a card's edge). Never more than
+    90 % of the period, so a wake-up always waits for an edge it can still make.
     """
     if budget is None or not budget.wall_clock:
         return int(default_ns)
-    return int(min(round(budget.wake_early_s * 1e9), 0.9 * period_ns))
+    slack_s = max(0.0, period_ns / 1e9 - budget.min_period_s)
+    return int(min(round((budget.wake_early_s + slack_s / 2.0) * 1e9), 0.9 * period_ns))
 
 
 def summary(values: Sequence[float]) -> str:

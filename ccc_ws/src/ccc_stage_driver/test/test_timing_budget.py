@@ -41,10 +41,10 @@ def test_the_model_with_its_numbers_one_after_the_other_and_pipelined() -> None:
     assert budget.max_rate_hz == pytest.approx(1.0 / (3.45e-3))
     assert budget.fits  # 100 Hz: 10 ms
     piped = assess(trips(call), 100.0, pipelined=True)
-    # one round trip: t_wake = t_call + t_margin; T_min = t_wake + t_call / 2 + T_reserve
+    # one round trip: t_wake = t_call + t_margin; T_min = t_wake + T_reserve
     assert piped.wake_early_s == pytest.approx(call + margin)
-    assert piped.min_period_s == pytest.approx(1.5 * call + margin + T_RESERVE_S)
-    assert piped.max_rate_hz > 1.7 * budget.max_rate_hz  # 513 Hz instead of 290
+    assert piped.min_period_s == pytest.approx(call + margin + T_RESERVE_S)
+    assert piped.max_rate_hz > 2.3 * budget.max_rate_hz  # 690 Hz instead of 290
 
 
 def test_an_unfit_rate_is_refused_in_one_line_with_the_measured_cost_and_the_rate_that_fits():
@@ -54,9 +54,9 @@ def test_an_unfit_rate_is_refused_in_one_line_with_the_measured_cost_and_the_rat
     assert line and "\n" not in line
     assert "control_rate 1000 Hz cannot be held" in line and "10.0.0.2:31763" in line
     assert "one call 1.70 ms" in line
-    # f_max = 1 / (1.7 + 0.425 + 0.85 + 0.2 ms) = 315 Hz, said as a rate one can type
-    assert "at most 310 Hz" in line
-    assert assess(trips(1.7e-3), 300.0, pipelined=True).refusal("x") is None
+    # f_max = 1 / (1.7 + 0.425 + 0.2 ms) = 430 Hz, said as a rate one can type
+    assert "at most 430 Hz" in line
+    assert assess(trips(1.7e-3), 400.0, pipelined=True).refusal("x") is None
 
 
 def test_the_cost_is_a_high_quantile_of_the_calls_so_one_stall_does_not_set_it() -> None:
@@ -77,9 +77,14 @@ def test_a_virtual_clock_has_no_budget_and_the_driver_keeps_its_default_wake() -
     assert assess(trips(5e-3, late=3, probe_late=False), 1000.0).wall_clock
 
 
-def test_the_wake_up_is_the_measured_one_within_the_period() -> None:
-    budget = assess(trips(1e-3), 100.0, pipelined=True)
-    assert wake_early_ns(budget, 300_000, 1e7) == round(budget.wake_early_s * 1e9)
+def test_the_wake_up_is_the_measured_one_plus_half_the_slack_within_the_period() -> None:
+    budget = assess(trips(1e-3), 100.0, pipelined=True)  # T_min 1.45 ms of 10 ms
+    slack = 10e-3 - budget.min_period_s
+    assert wake_early_ns(budget, 300_000, 1e7) == round((budget.wake_early_s + slack / 2) * 1e9)
+    tight = assess(trips(1e-3), 1.0 / budget.min_period_s, pipelined=True)  # no slack
+    assert wake_early_ns(tight, 300_000, budget.min_period_s * 1e9) == pytest.approx(
+        budget.wake_early_s * 1e9, abs=1
+    )
     slow = assess(trips(8e-3), 100.0, pipelined=True)  # longer than the period allows
     assert wake_early_ns(slow, 300_000, 1e7) == 9_000_000  # 90 % of 10 ms
 
