@@ -488,6 +488,24 @@ def test_a_program_runs_through_the_trajectory_publisher_from_the_repository_roo
     assert run.interrupt(group=True) == 0, run.text()
 
 
+def test_a_csv_in_metres_runs_with_path_scale_one(cli, graph):
+    """SI programs: ``path_scale:=1.0``, the stage range check being what limits a placement."""
+    paths = graph.collect(String, "/ccc/path_description", LATCHED)
+    program = cli.workspace.root / "square_m.csv"
+    program.write_text("x,y\n0,0\n2.0e-6,0\n2.0e-6,2.0e-6\n0,2.0e-6\n0,0\n")
+    run = cli.start(
+        f"ros2 run ccc_paths trajectory_publisher --ros-args -p path_file:={program} "
+        "-p path_scale:=1.0"
+    )
+    run.wait_for(r"published path square_m\.csv: \d+ samples")
+    wait_until(lambda: paths, 10.0, "/ccc/path_description")
+    corners = [s["end"] for s in json.loads(paths[-1].data)["segments"] if s["label"] == "contour"]
+    np.testing.assert_allclose(
+        corners, [[27e-6, 25e-6], [27e-6, 27e-6], [25e-6, 27e-6], [25e-6, 25e-6]], atol=1e-15
+    )
+    assert run.interrupt(group=True) == 0, run.text()
+
+
 def test_ros2_bag_record_line_records_what_ccc_report_scores(cli):
     line = readme(TESTED[9])
     has_bag = subprocess.run(
