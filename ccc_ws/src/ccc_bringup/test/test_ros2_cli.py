@@ -42,6 +42,15 @@ SAFE_OUTPUT = (0.0, 0.0)  # V: safe_value_x/_y of config/stage_driver.yaml
 
 # ---- the README's lines ----------------------------------------------------------------------
 
+BAG_RECORD = (
+    "ros2 bag record -s mcap -o run1 /ccc/path /ccc/path_description /ccc/reference "
+    "/ccc/setpoint /stage/position /stage/true_position /stage/command /ccc/tracking_error "
+    "/ccc/contour_error /ccc/controller_config /diagnostics /clock"
+)
+DRIVER_ON_THE_CARD = (
+    "ros2 run ccc_stage_driver stage_driver --ros-args --params-file pcie6363.yaml "
+    "-p initial_state:=inactive"
+)
 #: Every ros2 line of the README, as typed (comments cut, continuation lines joined).
 TESTED = (
     LAUNCH,
@@ -53,14 +62,11 @@ TESTED = (
     "ros2 param set /ccc_controller cross_coupling false",
     "ros2 param describe /ccc_controller kci_x",
     "ros2 service call /trajectory_publisher/start std_srvs/srv/Trigger",
-    "ros2 bag record -s mcap -o run1 /ccc/path /ccc/path_description /ccc/reference "
-    "/ccc/setpoint /stage/position /stage/true_position /stage/command /ccc/tracking_error "
-    "/ccc/contour_error /ccc/controller_config /diagnostics /clock",
+    BAG_RECORD,
     "ros2 run ccc_tools ccc_report run1 --out report/",
     "ros2 run ccc_controller ccc_controller --ros-args --params-file "
     "src/ccc_controller/config/controller.yaml",
-    "ros2 run ccc_stage_driver stage_driver --ros-args --params-file pcie6363.yaml "
-    "-p initial_state:=inactive",
+    DRIVER_ON_THE_CARD,
     "ros2 lifecycle get /stage_driver",
     "ros2 lifecycle set /stage_driver activate",
     "ros2 service call /stage_driver/stop std_srvs/srv/Trigger",
@@ -507,7 +513,7 @@ def test_a_csv_in_metres_runs_with_path_scale_one(cli, graph):
 
 
 def test_ros2_bag_record_line_records_what_ccc_report_scores(cli):
-    line = readme(TESTED[9])
+    line = readme(BAG_RECORD)
     has_bag = subprocess.run(
         ["bash", "-c", f"{cli.workspace.setup} && ros2 bag --help"],
         env=cli.env,
@@ -550,7 +556,7 @@ def test_the_real_stage_lines_on_the_fake_card(cli, graph):
     server.wait_for(r"127\.0\.0\.1:\d+")
     address = re.search(r"127\.0\.0\.1:\d+", server.text()).group(0)
     (cli.workspace.ccc_ws / "pcie6363.yaml").write_text(pcie6363_file(address))
-    driver = cli.start(readme(TESTED[12]))
+    driver = cli.start(readme(DRIVER_ON_THE_CARD))
     cli.wait_for_nodes(["/stage_driver"])
     get = readme("ros2 lifecycle get /stage_driver")
     assert "inactive [2]" in cli.run(get)
