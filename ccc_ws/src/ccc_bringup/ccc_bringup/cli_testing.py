@@ -32,8 +32,6 @@ from typing import Iterable, Optional, Sequence
 from ccc_bringup.testing import private_ros_env, wait_until
 
 JAZZY_SETUP = Path("/opt/ros/jazzy/setup.bash")
-#: Where the real ros2 CLI comes from on a pip-only machine (relative to the repository root).
-CLI_INSTALLER = Path("..") / "shared" / "ros2cli" / "install.sh"
 NO_CLI = (
     "the ros2 command line is not installed: run ../shared/ros2cli/install.sh .venv "
     "(`make test` does when that folder exists), or run the tests on a ROS 2 Jazzy install "
@@ -305,7 +303,6 @@ def released_output(output: str) -> list[tuple[float, float]]:
 __all__ = [
     "build_workspace",
     "Cli",
-    "CLI_INSTALLER",
     "launch_problems",
     "NO_CLI",
     "released_output",
