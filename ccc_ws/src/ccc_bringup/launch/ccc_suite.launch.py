@@ -68,6 +68,10 @@ def _nodes(context):
         overrides = dict(spec.overrides)
         if lockstep:
             overrides.update(lockstep_overrides(spec))
+            if record and spec.executable == "stage_driver":
+                # the first sample only once the recorder has matched too: the processes start
+                # together, and a bag must hold the run from its first sample
+                overrides["wait_for_subscribers"] = 2
         if spec.executable == "stage_driver":
             overrides["initial_state"] = driver_state
         # as a dict, not the file: launch_ros keys it by the node's full name, which rcl matches

@@ -184,6 +184,18 @@ def assert_scores_offline(cli, output: str, label: str) -> None:
         assert abs(got - want) <= 0.01, f"report {measured} nm, offline {expected} nm"
 
 
+def bag_samples(bag: Path) -> set:
+    """The sample indices of the /stage/position messages in a bag."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        connections = [c for c in reader.connections if c.topic == "/stage/position"]
+        return {
+            round(stamp_ns(reader.deserialize(raw, c.msgtype)) * RATE / 1e9)
+            for c, _, raw in reader.messages(connections=connections)
+        }
+
+
 def parameter_value(output: str):
     """The value ``ros2 param get`` printed (``Double value is: 5000.0`` -> 5000.0)."""
     match = re.search(r"(\w+) value is: (.*)", output)
@@ -205,6 +217,10 @@ def test_lockstep_launch_records_a_bag_ccc_report_scores_as_the_offline_run(cli,
     assert launch.interrupt() == 0, launch.text()
     assert not launch_problems(launch.text(), ("bag_recorder", "stage_driver", "ccc_controller"))
     assert (cli.workspace.ccc_ws / "run1" / "metadata.yaml").is_file(), launch.text()
+    n = experiment.sample_count(path, RATE)
+    recorded = bag_samples(cli.workspace.ccc_ws / "run1")
+    missing = sorted(set(range(n)) - recorded)
+    assert not missing, f"the bag misses {len(missing)} samples, from {missing[:5]}"
     output = cli.run(readme("ros2 run ccc_tools ccc_report run1 --out report/"))
     assert (cli.workspace.ccc_ws / "report" / "report.md").is_file(), output
     assert_scores_offline(cli, output, "line_circle")
@@ -214,8 +230,9 @@ def test_lockstep_launch_tracks_sample_for_sample_as_the_offline_run(cli, graph)
     """
     ``lockstep:=true`` as typed: every sample equals the offline core's to 0.01 nm.
 
-    Every sample this test's subscriber received (it may miss a few on a loaded machine: the
-    driver keeps a finite history for a slow reader; the recorder's bag is checked whole above).
+    Every sample this test's subscriber received (it may match after the first few, and miss a
+    few on a loaded machine: the driver keeps a finite history for a slow reader; the recorder's
+    bag is checked whole above).
     """
     positions = graph.collect(PointStamped, "/stage/position", RECORD)
     path = build_preset("line_circle", PresetParams())
@@ -227,26 +244,35 @@ def test_lockstep_launch_tracks_sample_for_sample_as_the_offline_run(cli, graph)
     for msg in positions:  # a retransmitted sample appears twice: identical
         xy = (msg.point.x, msg.point.y)
         assert by_k.setdefault(round(stamp_ns(msg) * RATE / 1e9), xy) == xy
-    received = [k for k in sorted(by_k) if k < n]
-    assert len(received) >= 0.99 * n, f"received {len(received)} of {n} samples"
+    received = [k for k in sorted(by_k) if k < n]  # from the first after this test matched
+    assert received[0] < 0.5 * n and len(received) >= 0.99 * (n - received[0]), (
+        f"received {len(received)} of {n} samples, from sample {received[0]}"
+    )
     measured = np.array([by_k[k] for k in received])
     offline = experiment.run("line_circle", "pi+ccc", RATE, seed=0)
     worst_nm = np.max(np.abs(measured - offline.measured[received])) * NM
     assert worst_nm < 0.01, f"lockstep launch differs from the offline run by {worst_nm:.4f} nm"
 
 
+def by_sample(messages: list) -> dict:
+    """Stamped vectors by sample index (x, y): a retransmitted sample's answer is identical."""
+    return {round(stamp_ns(m) * RATE / 1e9): (m.vector.x, m.vector.y) for m in messages}
+
+
 def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
     """
     ``ros2 param set /ccc_controller kp_x 5000.0`` in a lockstep launch.
 
-    The commands equal the offline run's (kp_x 0) up to one sample k; there the command differs
-    from the old gains' by exactly what the bumpless transfer leaves, the new gain on the change
-    of error, ``dkp (e_k - e_(k-1))`` (law.set_gains), and y not at all. k is the first sample
-    after the new configuration's stamp (within one /clock period: the controller's clock).
+    Beside a second lockstep launch without the set (deterministic: the same commands for as
+    long as it runs), the commands are equal up to one sample k; there the x command differs by
+    exactly what the bumpless transfer leaves, the new gain on the change of error,
+    ``dkp (e_k - e_(k-1))`` (law.set_gains), and y not at all. k is the first sample after the new
+    configuration's stamp (within one /clock period: the controller's clock).
     """
     commands = graph.collect(Vector3Stamped, "/stage/command", RECORD)
     errors = graph.collect(Vector3Stamped, "/ccc/tracking_error", RECORD)
     configs = graph.collect(String, "/ccc/controller_config", LATCHED)
+    cli.run("ros2 daemon start")  # up before the nodes: it knows them as soon as they are there
     launch = cli.start(readme(f"{LAUNCH} lockstep:=true"))
     cli.wait_for_nodes(SUITE_NODES)
     output = cli.run(readme("ros2 param set /ccc_controller kp_x 5000.0"))
@@ -255,25 +281,38 @@ def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
     new = [json.loads(c.data) for c in configs if json.loads(c.data)["kp_x"] == 5000.0]
     assert new, "no /ccc/controller_config with kp_x 5000.0"
     applied_ns = new[0]["stamp_ns"]
-    wait_until(lambda: commands and stamp_ns(commands[-1]) > applied_ns + 0.05e9, 60.0, "samples")
+    until_ns = applied_ns + 0.05e9
+    wait_until(lambda: commands and stamp_ns(commands[-1]) > until_ns, 120.0, "samples")
     assert launch.interrupt() == 0, launch.text()
+    tuned, tuned_errors = by_sample(list(commands)), by_sample(list(errors))
 
-    offline = experiment.run("line_circle", "pi+ccc", RATE, seed=0)
-    by_k = {round(stamp_ns(m) * RATE / 1e9): (m.vector.x, m.vector.y) for m in commands}
-    error_k = {round(stamp_ns(m) * RATE / 1e9): (m.vector.x, m.vector.y) for m in errors}
-    ks = [k for k in sorted(by_k) if k < len(offline.command)]
-    differs = [k for k in ks if np.max(np.abs(np.subtract(by_k[k], offline.command[k]))) > 1e-12]
+    reference_commands = graph.collect(Vector3Stamped, "/stage/command", RECORD)
+    reference_run = cli.start(f"{LAUNCH} lockstep:=true")
+    wait_until(
+        lambda: reference_commands and stamp_ns(reference_commands[-1]) > until_ns,
+        180.0,
+        "the run without the set to pass the same sample",
+    )
+    assert reference_run.interrupt() == 0, reference_run.text()
+    reference = by_sample(list(reference_commands))
+
+    # this test's subscriptions may match after the first samples (lockstep starts once the
+    # controller has matched), and a loaded machine may drop a few for a slow reader
+    span = range(max(min(tuned), min(reference)), int(until_ns * RATE / 1e9))
+    ks = [k for k in span if k in tuned and k in reference]
+    assert len(ks) >= 0.99 * len(span), f"{len(ks)} common samples of {len(span)}"
+    differs = [k for k in ks if np.max(np.abs(np.subtract(tuned[k], reference[k]))) > 1e-12]
     assert differs, f"no command changed after kp_x was set at {applied_ns * 1e-9:.3f} s"
     k = differs[0]
-    assert len(ks) >= 0.99 * min(len(offline.command), max(ks) + 1), "commands missing"
-    assert k - 1 in by_k and k - 1 in error_k, f"sample {k - 1}, just before the change, missed"
+    assert k - 1 in ks and k - 1 in tuned_errors, f"sample {k - 1}, just before the change, missed"
+    assert k - span.start > 100, f"only samples {span.start}.. seen, the change at {k}"
     stage_k = k / RATE
     assert applied_ns * 1e-9 - 1e-9 <= stage_k <= applied_ns * 1e-9 + 0.01 + 2 / RATE, (
         f"first changed command at {stage_k:.3f} s, configuration applied at "
         f"{applied_ns * 1e-9:.3f} s"
     )
-    step = np.subtract(by_k[k], offline.command[k])
-    expected_x = 5000.0 * (error_k[k][0] - error_k[k - 1][0])
+    step = np.subtract(tuned[k], reference[k])
+    expected_x = 5000.0 * (tuned_errors[k][0] - tuned_errors[k - 1][0])
     assert abs(step[0] - expected_x) < 1e-9 and abs(step[1]) < 1e-12, (
         f"command changed by {step} V at the switch, bumpless transfer leaves ({expected_x}, 0)"
     )
