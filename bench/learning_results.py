@@ -54,7 +54,7 @@ CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
     ),
     "50 Hz smooth, model inverse": (SMOOTH_50, {"model_inverse_feedforward": True}, 2),
     "50 Hz smooth, ILC 0.5 + model inverse": (
-        SMOOTH_50, {"ilc_enabled": True, "ilc_gain": 0.5, "model_inverse_feedforward": True}, 15
+        SMOOTH_50, {"ilc_enabled": True, "ilc_gain": 0.5, "model_inverse_feedforward": True}, 10
     ),
     "50 Hz smooth, CCILC 0.25 + 0.25 + model inverse": (
         SMOOTH_50,
@@ -66,13 +66,13 @@ CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
         SMOOTH_100,
         {"ilc_enabled": True, "ilc_gain": 0.5, "model_inverse_feedforward": True,
          "ilc_q_cutoff": 250.0},
-        12,
+        10,
     ),
     "100 Hz smooth, CCILC 0.25 + 0.25 + model inverse, Q 250 Hz": (
         SMOOTH_100,
         {"ilc_enabled": True, "ilc_gain": 0.25, "ilc_contour_gain": 0.25,
          "model_inverse_feedforward": True, "ilc_q_cutoff": 250.0},
-        12,
+        10,
     ),
     "50 Hz, CCILC 0.25 + 0.25 + model inverse": (
         CIRCLE_50,

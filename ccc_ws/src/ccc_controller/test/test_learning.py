@@ -114,13 +114,14 @@ def test_trial_learning_hands_over_each_trial_once() -> None:
     for k in range(12):
         value, completed = learning.step(k * 1_000_000, np.ones(2), np.zeros(2))
         if completed is not None:
-            done.append((k, completed.trial, completed.missing))
+            # the table the trial ran with (trial 1: the one installed after trial 0)
+            done.append((k, completed.trial, completed.missing, float(completed.table[1, 0])))
             learning.install(completed.table + 1.0)
         if k == 2:
             assert value.tolist() == [2.0, 3.0]  # trial 0, sample 1
         if k == 6:
             assert value.tolist() == [3.0, 4.0]  # trial 1, sample 1, updated table
-    assert done == [(5, 0, 0), (9, 1, 0)]
+    assert done == [(5, 0, 0, 2.0), (9, 1, 0, 3.0)]
 
 
 def test_the_learned_signal_file_round_trips_and_refuses_another_trial(tmp_path) -> None:
