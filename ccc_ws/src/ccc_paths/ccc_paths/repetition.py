@@ -36,6 +36,9 @@ TRIAL_GAP = 0.1
 #: the trial is one sample more than covers it when the duration is within this of a whole count
 _WHOLE = 1e-9
 MAX_REPETITIONS = 1000
+#: samples a repeated path may have (the reference is sent whole, 88 bytes a sample in memory):
+#: 1 h at 1 kHz
+MAX_REPEATED_SAMPLES = 3_600_000
 LEAD_LABEL = "approach"
 
 
@@ -118,6 +121,13 @@ def repeat_path(
     gap = TRIAL_GAP + samples / sample_rate - duration
     trial.append(DwellSegment(point=start, duration=gap, label="settle"))
     trial_duration = samples / sample_rate
+    total = (lead_duration + repetitions * trial_duration) * sample_rate
+    if total > MAX_REPEATED_SAMPLES:
+        raise ValueError(
+            f"repetitions {repetitions} of a {trial_duration:.3f} s trial make {total:.0f} "
+            f"samples at {sample_rate:g} Hz, more than {MAX_REPEATED_SAMPLES}: run fewer "
+            "repetitions (or a shorter path)"
+        )
     repeated = ContourPath([*lead, *(trial * repetitions)], path.t0)
     return repeated, TrialPlan(repetitions, lead_duration, trial_duration)
 

@@ -4,6 +4,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from ccc_common.parameter_table import defaults
 from ccc_paths.parameters import TABLE
@@ -39,6 +40,13 @@ def test_trials_are_whole_samples_and_bit_identical() -> None:
     start = single.segments[1].start_point
     assert np.allclose(ref.position[first], start) and np.allclose(ref.position[-1], start)
     assert np.all(ref.velocity[first + samples - 100: first + samples] == 0.0)
+
+
+def test_too_many_repetitions_are_refused_with_the_numbers() -> None:
+    single = build_path("line_circle")  # 9 s: trials of 7 s body, 0.1 s return, 0.1 s dwell
+    expected = r"repetitions 600 of a 7\.200 s trial make 4322000 samples"
+    with pytest.raises(ValueError, match=expected):
+        repeat_path(single, 600, RATE)
 
 
 def test_one_repetition_leaves_the_path_alone() -> None:
