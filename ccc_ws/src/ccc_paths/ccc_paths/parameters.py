@@ -16,9 +16,9 @@ import math
 from typing import Any, Optional
 
 from ccc_common.parameter_table import ParameterSpec, ParameterTable, per_axis
-from ccc_paths.presets import PATH_PRESETS, PresetParams
+from ccc_paths.presets import build_path, PATH_PRESETS, PresetParams
 from ccc_paths.program_path import source_from_parameters
-from ccc_paths.repetition import MAX_REPETITIONS
+from ccc_paths.repetition import MAX_REPETITIONS, repeat_path
 from ccc_paths.scan import (
     LissajousParams,
     RasterParams,
@@ -368,6 +368,8 @@ TABLE: ParameterTable = (
     ParameterSpec("frame_id", "stage", "frame of all published poses", read_only=True),
 )
 PATH_TABLE: ParameterTable = tuple(spec for spec in TABLE if not spec.read_only)
+#: Hz: the sample rate a live change is checked at when the caller does not give the node's
+_SPECS_SAMPLE_RATE = next(spec.default for spec in TABLE if spec.name == "sample_rate")
 
 
 def preset_params_from_parameters(values: Mapping[str, Any]) -> PresetParams:
@@ -421,7 +423,11 @@ def validate_parameters(values: Mapping[str, Any]) -> Optional[str]:
             # Only the selected scan: the others may not fit around a bias chosen for this one.
             scan_params_from_parameters(values["preset"], values)
         if values.get("path_file"):
-            source_from_parameters(values)
+            source_from_parameters(values)  # a program's repetitions are checked when planned
+        elif int(values["repetitions"]) > 1:
+            path = build_path(values["preset"], path_params_from_parameters(values))
+            rate = float(values.get("sample_rate", _SPECS_SAMPLE_RATE))
+            repeat_path(path, int(values["repetitions"]), rate)
     except (ValueError, TypeError) as exc:
         return str(exc)
     return None

@@ -109,7 +109,12 @@ class TrajectoryPublisher(Node):
         reason = validate_parameters(values)
         if reason:
             raise ValueError(f"invalid trajectory_publisher parameters: {reason}")
-        install_validated_parameters(self, PATH_TABLE, validate_parameters, lambda _: None)
+        install_validated_parameters(
+            self,
+            PATH_TABLE,
+            lambda merged: validate_parameters({**merged, "sample_rate": self.sample_rate}),
+            lambda _: None,
+        )
         self._path_file = str(values["path_file"])
         self._path_format = str(values["path_format"])
         self._program: Optional[tuple[ProgramSource, ContourPath]] = None

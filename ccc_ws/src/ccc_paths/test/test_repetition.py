@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ccc_common.parameter_table import defaults
-from ccc_paths.parameters import TABLE
+from ccc_paths.parameters import TABLE, validate_parameters
 from ccc_paths.presets import build_path, PresetParams
 from ccc_paths.program_path import feed_cap_note, source_from_parameters
 from ccc_paths.reference import reference_from_path, sample_count, sample_times_ns
@@ -47,6 +47,10 @@ def test_too_many_repetitions_are_refused_with_the_numbers() -> None:
     expected = r"repetitions 600 of a 7\.200 s trial make 4322000 samples"
     with pytest.raises(ValueError, match=expected):
         repeat_path(single, 600, RATE)
+    # a live change is refused with the same line (ros2 param set), not accepted and failed later
+    values = {**defaults(TABLE), "repetitions": 600}
+    assert validate_parameters(values).startswith("repetitions 600 of a 7.200 s trial")
+    assert validate_parameters({**values, "repetitions": 499}) is None
 
 
 def test_one_repetition_leaves_the_path_alone() -> None:
