@@ -455,9 +455,18 @@ class CompletedTrial:
     def summary(self) -> TrialSummary:
         return summarise(self.trial, self.error, self.contour, self.missing)
 
-    @property
-    def learnable(self) -> bool:
-        return self.missing <= MAX_MISSING_FRACTION * len(self.error)
+    def problem(self, max_error: float) -> Optional[str]:
+        """Why this trial must not be learned from, or None."""
+        if self.missing > MAX_MISSING_FRACTION * len(self.error):
+            return f"{self.missing} of {len(self.error)} samples missed"
+        largest = float(np.max(np.abs(self.error)))
+        if largest > max_error:
+            # a start-up or fault transient: copying it into the next trial would repeat it
+            return (
+                f"axial error up to {largest * 1e6:.3g} um, more than ilc_max_error "
+                f"{max_error * 1e6:.3g} um"
+            )
+        return None
 
 
 class TrialClock:

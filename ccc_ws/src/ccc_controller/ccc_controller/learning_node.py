@@ -185,9 +185,10 @@ class NodeLearning:
         )
         if not self.settings.enabled:
             return
-        if not completed.learnable:
+        problem = completed.problem(self.settings.max_error)
+        if problem:
             self._node.get_logger().warning(
-                f"trial {summary.trial}: {summary.missing} samples missed, not learned from"
+                f"trial {summary.trial} not learned from: {problem}; the table stays"
             )
             return
         law, gains = self._law_values(), self.settings.gains

@@ -64,6 +64,15 @@ LEARNING_TABLE: ParameterTable = (
         high=0.5,
     ),
     ParameterSpec(
+        "ilc_max_error",
+        1e-6,
+        "a trial whose axial error exceeds this anywhere (a start-up or fault transient) is not "
+        "learned from",
+        unit="m",
+        low=1e-9,
+        high=1e-3,
+    ),
+    ParameterSpec(
         "model_inverse_feedforward",
         False,
         "add the stable inverse of the plant model (beyond the static and velocity feed-forward) "
@@ -94,6 +103,7 @@ class LearningSettings:
     gains: LearningGains
     gain_uncertainty: float
     resonance_uncertainty: float
+    max_error: float
     model_inverse: bool
     save_file: str
     load_file: str
@@ -109,6 +119,7 @@ def settings_from_parameters(values: Mapping[str, Any]) -> LearningSettings:
         ),
         float(values["ilc_gain_uncertainty"]),
         float(values["ilc_resonance_uncertainty"]),
+        float(values["ilc_max_error"]),
         bool(values["model_inverse_feedforward"]),
         str(values["ilc_save_file"]),
         str(values["ilc_load_file"]),

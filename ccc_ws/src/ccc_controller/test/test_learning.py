@@ -134,3 +134,19 @@ def test_the_learned_signal_file_round_trips_and_refuses_another_trial(tmp_path)
     with pytest.raises(ValueError, match="cannot read"):
         load_table(tmp_path / "missing.npz", DT, 100)
     assert math.isfinite(float(np.max(table)))
+
+
+def test_a_trial_with_a_transient_or_gaps_is_not_learned_from() -> None:
+    clock = TrialClock(0, 1000.0, 100, 2)
+    learning = TrialLearning(clock)
+    for k in range(101):
+        # a start-up transient: 3 um of error for 10 samples (a path started before the loop)
+        error = np.full(2, 3e-6 if 20 <= k < 30 else 1e-9)
+        _, completed = learning.step(k * 1_000_000, error, np.zeros(2))
+    assert completed is not None and completed.trial == 0
+    assert completed.problem(1e-6) == "axial error up to 3 um, more than ilc_max_error 1 um"
+    assert completed.problem(5e-6) is None
+    learning = TrialLearning(clock)
+    for k in list(range(50)) + [100]:  # half the trial missed
+        _, completed = learning.step(k * 1_000_000, np.zeros(2), np.zeros(2))
+    assert completed.problem(1e-6) == "50 of 100 samples missed"

@@ -100,7 +100,8 @@ def run_trials(
                 np.asarray(out.error).reshape(2),
                 np.asarray(out.contour.vector).reshape(2),
             )
-            if completed is not None and settings.enabled and completed.learnable:
+            learn = completed is not None and settings.enabled
+            if learn and completed.problem(settings.max_error) is None:
                 learning.install(
                     learning_filter.update(completed.table, completed.error, completed.contour)
                 )
