@@ -23,6 +23,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 import numpy as np
 import pytest
+from rclpy.serialization import serialize_message
 
 from ccc_bringup.suite import SUITE
 from ccc_bringup.testing import private_ros_env
@@ -84,7 +85,8 @@ class Harness:
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         msg.header.frame_id = frame_id
         msg.vector.x, msg.vector.y = command
-        driver._on_command(msg)  # lockstep: applies it and takes the next sample
+        # the driver takes stage/command serialized (the raw hot path), as DDS hands it over
+        driver._on_command(serialize_message(msg))  # lockstep: applies it, takes the next sample
 
     def driving(self) -> np.ndarray:
         """The amplifier input that drives the stage over the coming period (V)."""
