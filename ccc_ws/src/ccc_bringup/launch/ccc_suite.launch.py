@@ -81,6 +81,9 @@ def _nodes(context):
         # as a dict, not the file: launch_ros keys it by the node's full name, which rcl matches
         # under a namespace too (a file's `ccc_controller:` section matches only /ccc_controller)
         parameters = node_parameters(spec.params_path(), spec.executable)
+        # launch_ros cannot type an empty list (it raises on "()"); each such entry of the
+        # shipped files (cpu_affinity: []) is the node's declared default, so leave it out
+        parameters = {name: value for name, value in parameters.items() if value != []}
         actions.append(
             Node(
                 package=spec.package,

@@ -120,11 +120,26 @@ def _flatten(parameters: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+class _ParameterFileLoader(yaml.SafeLoader):
+    """
+    yaml's safe loader plus ``!!python/tuple``, read as a list.
+
+    launch_ros writes each node's parameters to a temporary file with ``yaml.dump``, which tags
+    every list a tuple; rcl's parser reads it as the plain sequence, and so does this.
+    """
+
+
+_ParameterFileLoader.add_constructor(
+    "tag:yaml.org,2002:python/tuple",
+    lambda loader, node: loader.construct_sequence(node, deep=True),
+)
+
+
 def file_overrides(path: str | Path, fully_qualified_name: str) -> dict[str, Any]:
     """The parameters a ROS 2 parameter file gives the node, sections applied in file order."""
     path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text())
+        document = yaml.load(path.read_text(), Loader=_ParameterFileLoader)
     except (OSError, yaml.YAMLError) as exc:
         raise ValueError(f"cannot read parameter file {path}: {exc}") from exc
     values: dict[str, Any] = {}

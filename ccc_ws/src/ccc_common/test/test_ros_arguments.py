@@ -92,3 +92,18 @@ def test_the_same_values_as_rclpy_reads(tmp_path: Path) -> None:
         rclpy.shutdown(context=context)
     assert node_overrides(argv, "n") == {name: value if not isinstance(value, list) else value
                                          for name, value in declared.items()}
+
+
+def test_a_launch_written_parameter_file_reads_its_tuples_as_lists(tmp_path: Path) -> None:
+    """launch_ros dumps each node's parameters with yaml.dump: every list is a python/tuple."""
+    import yaml
+
+    path = tmp_path / "launch_params"
+    path.write_text(yaml.dump({"/**": {"ros__parameters": {
+        "daq_ai_channels": ("ai0", "ai1"), "cpu_affinity": (1,), "realtime_priority": 80,
+    }}}))
+    assert "!!python/tuple" in path.read_text()
+    values = node_overrides(["--ros-args", "--params-file", str(path)], "stage_driver")
+    assert values["daq_ai_channels"] == ["ai0", "ai1"]
+    assert values["cpu_affinity"] == [1]
+    assert values["realtime_priority"] == 80
