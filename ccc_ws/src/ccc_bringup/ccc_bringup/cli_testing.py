@@ -176,12 +176,30 @@ class Started:
         return code
 
     def kill(self) -> None:
-        if self.popen.poll() is None:
+        """
+        End the command's whole process group: Ctrl-C, then SIGKILL what is left after 5 s.
+
+        Also when the command itself has ended: a ``ros2 launch`` that failed can leave nodes
+        it started running, in its group.
+        """
+        for sig in (signal.SIGINT, signal.SIGKILL):
             try:
-                os.killpg(self.popen.pid, signal.SIGKILL)
+                os.killpg(self.popen.pid, sig)
             except ProcessLookupError:
-                pass
-            self.popen.wait()
+                break
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and _group_alive(self.popen.pid):
+                self.popen.poll()
+                time.sleep(0.1)
+        self.popen.wait()
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 class Cli:
@@ -268,7 +286,8 @@ class Cli:
                     launch = started.line.startswith("ros2 launch")
                     started.interrupt(group=not launch, timeout=15.0)
                 except AssertionError:
-                    started.kill()
+                    pass
+            started.kill()  # whatever of its group is left
         subprocess.run(
             ["bash", "-c", f"{self.workspace.setup} && ros2 daemon stop"],
             env=self.env,

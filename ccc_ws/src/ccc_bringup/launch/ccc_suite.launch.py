@@ -20,9 +20,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from ccc_bringup.suite import lockstep_overrides, SUITE
+from ccc_bringup.suite import lockstep_overrides, namespaced_params_file, SUITE
 from ccc_common import topics
-from ccc_common.config import node_parameters
 
 
 def _nodes(context):
@@ -74,9 +73,10 @@ def _nodes(context):
                 overrides["wait_for_subscribers"] = 2
         if spec.executable == "stage_driver":
             overrides["initial_state"] = driver_state
-        # as a dict, not the file: launch_ros keys it by the node's full name, which rcl matches
-        # under a namespace too (a file's `ccc_controller:` section matches only /ccc_controller)
-        parameters = node_parameters(spec.params_path(), spec.executable)
+        # the file as rcl reads it (launch_ros cannot type an empty list such as `[]` in a
+        # dict), re-keyed by the node's full name under a namespace (a file's `ccc_controller:`
+        # section matches only /ccc_controller)
+        parameters = str(namespaced_params_file(spec, namespace))
         actions.append(
             Node(
                 package=spec.package,

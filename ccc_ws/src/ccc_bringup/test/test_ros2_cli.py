@@ -154,9 +154,15 @@ def clock_ns(clocks: list) -> int:
     return clocks[-1].clock.sec * 1_000_000_000 + clocks[-1].clock.nanosec if clocks else 0
 
 
-def wait_for_stage_time(clocks: list, seconds: float, timeout: float = 180.0) -> None:
+def wait_for_stage_time(clocks: list, seconds: float, *started, timeout: float = 180.0) -> None:
     """Until a lockstep driver's /clock has reached ``seconds`` of stage time."""
-    wait_until(lambda: clock_ns(clocks) >= seconds * 1e9, timeout, f"/clock at {seconds} s")
+
+    def reached() -> bool:
+        for command in started:  # a launch that failed says why at once
+            assert command.popen.poll() is None, f"{command.line!r} ended:\n{command.text()}"
+        return clock_ns(clocks) >= seconds * 1e9
+
+    wait_until(reached, timeout, f"/clock at {seconds} s")
 
 
 def report_row(output: str, label: str) -> tuple[float, float]:
@@ -213,7 +219,7 @@ def test_lockstep_launch_records_a_bag_ccc_report_scores_as_the_offline_run(cli,
     clocks = graph.collect(ClockMsg, "/clock", STREAM)
     path = build_preset("line_circle", PresetParams())
     launch = cli.start(readme(f"{LAUNCH} lockstep:=true record:=run1"))
-    wait_for_stage_time(clocks, path.duration + 0.1)
+    wait_for_stage_time(clocks, path.duration + 0.1, launch)
     assert launch.interrupt() == 0, launch.text()
     assert not launch_problems(launch.text(), ("bag_recorder", "stage_driver", "ccc_controller"))
     assert (cli.workspace.ccc_ws / "run1" / "metadata.yaml").is_file(), launch.text()
@@ -331,8 +337,8 @@ def test_two_suites_side_by_side_each_track_their_own_path(cli, graph):
     other = cli.start(
         f"{LAUNCH} lockstep:=true namespace:=stage2 composition:=true record:=stage2_bag"
     )
-    wait_for_stage_time(clocks, path.duration + 0.1)
-    wait_for_stage_time(clocks2, path.duration + 0.1)
+    wait_for_stage_time(clocks, path.duration + 0.1, root, other)
+    wait_for_stage_time(clocks2, path.duration + 0.1, root, other)
     started = {root: ("bag_recorder", "stage_driver"), other: ("ccc_container",)}
     for launch, processes in started.items():
         assert launch.interrupt() == 0, launch.text()
@@ -402,7 +408,7 @@ def test_ccc_container_by_hand_records_a_bag_that_scores_as_the_offline_run(cli,
     clocks = graph.collect(ClockMsg, "/clock", STREAM)
     path = build_preset("line_circle", PresetParams())
     run = cli.start(readme("ros2 run ccc_bringup ccc_container --lockstep --record run2"))
-    wait_for_stage_time(clocks, path.duration + 0.1)
+    wait_for_stage_time(clocks, path.duration + 0.1, run)
     assert run.interrupt(group=True) == 0, run.text()
     assert "Traceback" not in run.text() and "FATAL" not in run.text(), run.text()
     output = cli.run("ros2 run ccc_tools ccc_report run2 --out report2/")

@@ -54,7 +54,7 @@ def test_the_launch_file_is_valid_python_that_reads_the_suite():
 
     source = (Path(__file__).resolve().parents[1] / "launch" / "ccc_suite.launch.py").read_text()
     compile(source, "ccc_suite.launch.py", "exec")  # launch/launch_ros are not installable here
-    assert "from ccc_bringup.suite import lockstep_overrides, SUITE" in source
+    assert "from ccc_bringup.suite import lockstep_overrides, namespaced_params_file" in source
     assert "generate_launch_description" in source
 
 
