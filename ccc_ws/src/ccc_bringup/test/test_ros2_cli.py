@@ -437,8 +437,13 @@ def test_each_shipped_parameter_file_starts_its_node_with_its_values(cli, packag
     shipped = yaml.safe_load((cli.workspace.ccc_ws / file).read_text())[node]["ros__parameters"]
     for name, value in shipped.items():
         got = values[name]
-        if isinstance(value, float) or (isinstance(value, list) and isinstance(value[0], float)):
+        if isinstance(value, float) or (
+            isinstance(value, list) and value and isinstance(value[0], float)
+        ):
             same = np.allclose(got, value, rtol=1e-12, atol=0)
+        elif value == []:
+            # rcl cannot type an empty list: the node's dynamically typed array is then unset
+            same = got in (None, [])
         else:
             same = got == value
         assert same, f"{name}: the node has {got!r}, {file} says {value!r}"
@@ -488,8 +493,20 @@ def test_ros2_param_on_the_controller(cli):
     dump.write_text(yaml.safe_dump(document))
     output = cli.run(f"ros2 param load /ccc_controller {dump}")
     refused = set(re.findall(r"Set parameter (\w+) failed", output))
-    assert refused == read_only, output
-    assert output.count("Set parameter ") - len(refused) == len(values) - len(read_only), output
+    # rclpy's parameter_dict_from_yaml_file re-reads every value as YAML from str(value), so
+    # a double that Python prints with an exponent and no point (1e-06) reaches the node as
+    # the string '1e-06', refused for its type (docs/interfaces.md): upstream, not the node's
+    mistyped = {
+        name for name, value in values.items()
+        if isinstance(value, float) and isinstance(yaml.safe_load(str(value)), str)
+    }
+    for name in mistyped - read_only:
+        assert (
+            f"Set parameter {name} failed: Wrong parameter type, expected 'Type.DOUBLE' got "
+            "'Type.STRING'" in output
+        ), output
+    assert refused == read_only | mistyped, output
+    assert output.count("Set parameter ") == len(values), output  # one line per parameter
     assert parameter_value(cli.run("ros2 param get /ccc_controller kp_x")) == 2500.0
     assert values == {
         **dumped(cli.run("ros2 param dump /ccc_controller"), "ccc_controller"),
