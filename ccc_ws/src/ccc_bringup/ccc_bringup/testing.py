@@ -9,7 +9,10 @@ talks to them the way the ``ros2`` CLI does (topics, parameter services).
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import random
+import subprocess
+import sys
 import threading
 import time
 from typing import Any, Callable, Mapping, Optional, Sequence
@@ -240,3 +243,23 @@ __all__ = [
     "stop_all",
     "wait_until",
 ]
+
+
+def start_fake_daq(
+    writes: Path, *options: str, prefix: Sequence[str] = ()
+) -> tuple[subprocess.Popen, str]:
+    """
+    The fake NI gRPC Device Server (seed 0, AO writes recorded to ``writes``): (process, address).
+
+    ``options``: the server's own (``--clock wall``, ``--call-latency``, ``--kill-after``, ...);
+    ``prefix``: a command to run it under (``chrt -f 20``).
+    """
+    server = subprocess.Popen(
+        [*prefix, sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
+         "--seed", "0", "--record-writes", str(writes), *options],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    address = server.stdout.readline().strip()
+    assert ":" in address, f"the fake server printed {address!r} instead of its address"
+    return server, address

@@ -19,7 +19,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
@@ -32,6 +32,7 @@ from ccc_bringup.testing import (
     DriverResponder,
     GraphClient,
     private_ros_env,
+    start_fake_daq,
     start_suite,
     stop_all,
     wait_until,
@@ -45,20 +46,6 @@ pytest.importorskip("grpc", reason="grpcio (pip install 'nidaqmx[grpc]') is not 
 DRIVER = [spec for spec in SUITE if spec.executable == "stage_driver"]
 #: Transport latency of every call, as the issue measured NI's server over a network.
 LATENCY = ("--call-latency", "0.7ms", "--call-jitter", "0.2ms")
-
-
-def start_fake_daq(
-    writes: Path, *options: str, prefix: Sequence[str] = ()
-) -> tuple[subprocess.Popen, str]:
-    server = subprocess.Popen(
-        [*prefix, sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
-         "--seed", "0", "--record-writes", str(writes), *options],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    address = server.stdout.readline().strip()
-    assert ":" in address, f"the fake server printed {address!r} instead of its address"
-    return server, address
 
 
 def real_time_prefix(priority: int = 20) -> list[str]:

@@ -26,6 +26,7 @@ from ccc_bringup.testing import (
     diagnostic_status,
     GraphClient,
     private_ros_env,
+    start_fake_daq,
     start_suite,
     stop_all,
     wait_until,
@@ -37,18 +38,6 @@ from ccc_tools import offline_experiment as experiment
 pytestmark = pytest.mark.ros
 pytest.importorskip("nidaqmx", reason="nidaqmx (pip install 'nidaqmx[grpc]') is not installed")
 pytest.importorskip("grpc", reason="grpcio (pip install 'nidaqmx[grpc]') is not installed")
-
-
-def start_fake_daq(writes: Path, *options: str) -> tuple[subprocess.Popen, str]:
-    server = subprocess.Popen(
-        [sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
-         "--seed", "0", "--record-writes", str(writes), *options],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    address = server.stdout.readline().strip()
-    assert ":" in address, f"the fake server printed {address!r} instead of its address"
-    return server, address
 
 
 @pytest.fixture
