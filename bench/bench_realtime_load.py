@@ -391,6 +391,11 @@ def max_bin(counts: Sequence[int]) -> str:
     return f"{edges[top]:g}-{edges[top + 1]:g}"
 
 
+#: Every call to the fake card's server takes this long, as the NI-DAQmx issue (17) measured NI's
+#: server over a network; the same as its real-time test (test_nidaqmx_realtime.LATENCY).
+NI_CALL_LATENCY = ("--call-latency", "0.7ms", "--call-jitter", "0.2ms")
+
+
 def nidaqmx_configuration() -> tuple[Optional[dict], str]:
     """The driver's overrides for the NI fake on wall time, or why it cannot run here."""
     try:
@@ -407,9 +412,14 @@ def nidaqmx_configuration() -> tuple[Optional[dict], str]:
 
 def run_nidaqmx(policy: bool, seconds: float, rate: float, observe: bool) -> dict[str, Any]:
     """The nidaqmx backend against the fake server on wall time (issue 17's ``--clock wall``)."""
+    # the fake stands for hardware: the hog must not move its clock or its answers (SCHED_FIFO
+    # 20 where granted, below the driver's policy priority), with or without the driver's policy
+    fifo = ["chrt", "-f", "20"]
+    if not shutil.which("chrt") or subprocess.run([*fifo, "true"], capture_output=True).returncode:
+        fifo = []
     server = subprocess.Popen(
-        [sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
-         "--clock", "wall", "--rate", repr(rate)],
+        [*fifo, sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
+         "--clock", "wall", "--rate", repr(rate), *NI_CALL_LATENCY],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
         env=dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p)))
     try:

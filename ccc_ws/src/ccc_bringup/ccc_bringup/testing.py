@@ -8,6 +8,7 @@ talks to them the way the ``ros2`` CLI does (topics, parameter services).
 
 from __future__ import annotations
 
+import itertools
 import os
 from pathlib import Path
 import random
@@ -32,13 +33,42 @@ import rclpy
 from rclpy.node import Node
 
 from ccc_bringup.launcher import NodeProcess, start_process, start_suite, stop_all
+from ccc_bringup.ros_processes import ros_processes
 from ccc_common.qos import STREAM
 
 
+#: Private domains: Fast DDS takes 0..232; below 120 are a user's own and ``make test``'s.
+PRIVATE_DOMAINS = range(120, 231)
+_next_domains = itertools.islice(
+    itertools.cycle(PRIVATE_DOMAINS), random.randrange(len(PRIVATE_DOMAINS)), None
+)
+
+
+def free_domain() -> str:
+    """
+    The next private domain no process on this machine runs in (``ros_processes``).
+
+    Handed out in turn from a random start, not drawn: one test session comes back to a domain
+    only after every other one, and never to one where something still runs (a suite an earlier
+    session or a benchmark left, which would join this test's graph). With localhost discovery
+    only this machine's processes can join.
+    """
+    own = os.getpid()
+    busy = {p.domain for pid, p in ros_processes().items() if pid != own}
+    for _ in PRIVATE_DOMAINS:
+        domain = str(next(_next_domains))
+        if domain not in busy:
+            return domain
+    raise RuntimeError(
+        f"every ROS domain {PRIVATE_DOMAINS.start}-{PRIVATE_DOMAINS.stop - 1} has a process in it "
+        "on this machine: stop the ROS processes left running (pgrep -af ccc_)"
+    )
+
+
 def private_ros_env() -> dict[str, str]:
-    """A ROS domain of our own, localhost only: parallel runs and stray nodes never cross-talk."""
+    """A ROS domain of our own (:func:`free_domain`), localhost only: nothing else joins it."""
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(random.randint(120, 230))
+    env["ROS_DOMAIN_ID"] = free_domain()
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -52,11 +52,11 @@ def real_time_prefix(priority: int = 20) -> list[str]:
     """
     ``chrt -f 20`` where the OS grants SCHED_FIFO (every thread of the process inherits it).
 
-    The fake card's clock is hardware on a real card: load on this machine's cores must not
-    move it. The driver gets it as a lab gives it (chrt, or #18's realtime_priority); without it
-    a loaded CI machine takes the loop's CPU for tens of milliseconds at a time. The controller
-    stays at normal priority: a late answer is a late command (counted), not a missed clock,
-    and at real-time priority its reference chunks would hold the driver's core.
+    For the fake card's server: its clock is hardware on a real card, so load on this
+    machine's cores must not move it. The driver gets its priority from its own
+    ``realtime_priority`` (:data:`REAL_TIME_POLICY`), above the server's. The controller stays at
+    normal priority: a late answer is a late command (counted), not a missed clock, and at
+    real-time priority its reference chunks would hold the driver's core.
     """
     prefix = ["chrt", "-f", str(priority)]
     try:
@@ -64,6 +64,12 @@ def real_time_prefix(priority: int = 20) -> list[str]:
     except OSError:
         granted = False
     return prefix if granted else []
+
+
+#: The driver's real-time policy (docs/realtime.md) as a lab sets it for a card's clock: FIFO above
+#: the (fake) card's server, memory locked, Python's collector out of the loop. Where the OS
+#: refuses a part the driver says so in one line and runs without it.
+REAL_TIME_POLICY = {"realtime_priority": 80, "lock_memory": True, "gc_policy": "deferred"}
 
 
 def recorded_writes(writes: Path) -> list[dict[str, Any]]:
@@ -227,15 +233,13 @@ def recorded_run(tmp_path: Path, name: str, address: str, rate: float, lockstep:
     overrides["stage_driver"] = {
         "backend": "nidaqmx", "daq_grpc_address": address, "control_rate": rate,
         "duration": seconds, "wait_for_subscribers": 2,
+        **({} if lockstep else REAL_TIME_POLICY),
     }
-    prefix = real_time_prefix()
     processes = [start_process("bag_recorder", recorder_command(str(bag)), env, echo=False)]
-    for spec in SUITE:  # as start_suite, the driver at real-time priority
+    for spec in SUITE:  # as start_suite
         node_overrides = dict(lockstep_overrides(spec)) if lockstep else {}
         node_overrides.update(overrides.get(spec.executable, {}))
         argv = command_line(spec, node_overrides)
-        if spec.executable == "stage_driver":
-            argv = [*prefix, *argv]
         processes.append(start_process(spec.executable, argv, env, echo=False))
     try:
         driver = next(p for p in processes if p.name == "stage_driver").popen

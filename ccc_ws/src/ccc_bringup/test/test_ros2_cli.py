@@ -372,8 +372,8 @@ def test_realtime_launch_tracks_and_the_path_restarts_over_its_service(cli, grap
     paths = graph.collect(String, "/ccc/path_description", LATCHED)
     launch = cli.start(readme(LAUNCH))
     cli.wait_for_nodes(SUITE_NODES)
-    wait_until(lambda: len(commands) > 500, 60.0, "500 commands")
-    assert len(positions) > 500
+    # best effort, depth 1 (latest sample only): a loaded machine may drop some for this reader
+    wait_until(lambda: min(len(commands), len(positions)) > 500, 60.0, "500 samples and commands")
     output = cli.run("ros2 param set /trajectory_publisher start_mode service")
     assert "Set parameter successful" in output, output
     before = len(paths)
