@@ -251,10 +251,13 @@ def recorded_run(tmp_path: Path, name: str, address: str, rate: float, lockstep:
             f"{seconds} s of stage time at {rate:g} Hz",
         )
         status = driver_status(arrays)
+        ended = [p for p in processes if p.name != "stage_driver" and p.popen.poll() is not None]
     finally:
         stop_all(processes)
         client.close()
     lines = [line for p in processes for line in driver_lines(p)]
+    assert not ended, f"{[p.name for p in ended]} ended during the run: " + "\n".join(
+        line for p in ended for line in driver_lines(p))
     return status, bag, lines
 
 

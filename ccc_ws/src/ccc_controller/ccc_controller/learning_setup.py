@@ -173,13 +173,22 @@ def feedforward_gains(
 def learning_problem(
     values: Mapping[str, Any], law_values: Mapping[str, Any], dt: float
 ) -> Optional[str]:
-    """Why this learning set cannot be used with this law (bound included), or None."""
+    """
+    Why this learning set cannot be used with this law (bound included), or None.
+
+    ``ilc_q_cutoff`` is checked against the Nyquist frequency only where it is used (learning
+    or the model inverse on): its default, 150 Hz, is above the Nyquist frequency of a 100 or
+    200 Hz loop, which must still start with both off. Switching either on checks it then.
+    """
     settings = settings_from_parameters(values)
+    if not (settings.enabled or settings.model_inverse):
+        return None
     nyquist = 0.5 / dt
     if not settings.gains.q_cutoff_hz < nyquist:
         return (
             f"ilc_q_cutoff {settings.gains.q_cutoff_hz:g} Hz must be below the Nyquist frequency "
-            f"{nyquist:g} Hz"
+            f"{nyquist:g} Hz of control_rate {2.0 * nyquist:g} Hz: set it lower (e.g. "
+            f"{0.3 * nyquist:g}) with learning or the model inverse on"
         )
     if not settings.enabled:
         return None

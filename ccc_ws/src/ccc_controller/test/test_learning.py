@@ -150,3 +150,22 @@ def test_a_trial_with_a_transient_or_gaps_is_not_learned_from() -> None:
     for k in list(range(50)) + [100]:  # half the trial missed
         _, completed = learning.step(k * 1_000_000, np.zeros(2), np.zeros(2))
     assert completed.problem(1e-6) == "50 of 100 samples missed"
+
+
+@pytest.mark.parametrize("rate", [100.0, 200.0])
+def test_a_slow_loop_starts_with_learning_off_and_refuses_it_on_above_nyquist(rate) -> None:
+    """The default Q cut-off (150 Hz) is unused with learning and model inverse off."""
+    from ccc_common.parameter_table import defaults
+    from ccc_controller.learning_setup import LEARNING_TABLE, learning_problem
+    from ccc_controller.parameters import with_defaults
+
+    law = with_defaults({})
+    off = defaults(LEARNING_TABLE)
+    assert off["ilc_q_cutoff"] == 150.0 and not off["ilc_enabled"]
+    assert learning_problem(off, law, 1.0 / rate) is None
+    for switch in ("ilc_enabled", "model_inverse_feedforward"):
+        problem = learning_problem({**off, switch: True}, law, 1.0 / rate)
+        assert problem is not None and f"Nyquist frequency {rate / 2:g} Hz" in problem, problem
+        assert "set it lower" in problem
+    lowered = {**off, "model_inverse_feedforward": True, "ilc_q_cutoff": 0.3 * rate / 2}
+    assert learning_problem(lowered, law, 1.0 / rate) is None
