@@ -285,7 +285,8 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
     descriptions = client.collect(String, f"{ns}/ccc/path_description", LATCHED)
     sets: dict[str, dict[str, Any]] = {
         "trajectory_publisher": {"sample_rate": rate, "preset": PRESET, "start_delay": 5.0},
-        "ccc_controller": {"control_rate": rate},
+        # 5 periods, as the shipped 5 ms at 1 kHz: at 100 Hz the shipped value is refused
+        "ccc_controller": {"control_rate": rate, "tracking_time_constant": 5.0 / rate},
         "stage_driver": {"control_rate": rate},
     }
     for node, values in (extra or {}).items():
@@ -325,6 +326,7 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
         bare_result = json.loads(bare_out.strip().splitlines()[-1])
         cyclic_result = cyclictest_result(cyclic)
         output = "".join(line for p in processes for line in p.output)
+        ended = [p.name for p in processes if p.popen.poll() is not None]
     finally:
         for child in (bare, cyclic):
             if child is not None and child.poll() is None:
@@ -332,6 +334,9 @@ def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = 
                 child.wait()
         stop_all(processes)
         client.close()
+    if ended:  # a node that refused its parameters: the figures would be of a broken suite
+        return {"kind": kind, "rate_hz": rate, "policy": policy,
+                "error": f"{', '.join(ended)} ended during the run: {output[-600:]}"}
     inside = [m for m in marks if wall_t0 <= m[1] <= end + 1.1]
     if len(inside) < 2:
         return {"kind": kind, "rate_hz": rate, "policy": policy,
@@ -419,7 +424,7 @@ def run_nidaqmx(policy: bool, seconds: float, rate: float, observe: bool) -> dic
         fifo = []
     server = subprocess.Popen(
         [*fifo, sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
-         "--clock", "wall", "--rate", repr(rate), *NI_CALL_LATENCY],
+         "--clock", "wall", *NI_CALL_LATENCY],  # the rate is the task's, set by the driver
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
         env=dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p)))
     try:

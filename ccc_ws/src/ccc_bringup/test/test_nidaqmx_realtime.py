@@ -37,7 +37,7 @@ from ccc_bringup.testing import (
     stop_all,
     wait_until,
 )
-from ccc_stage_driver.nidaqmx_backend import SYNC_WAITS
+from ccc_stage_driver.nidaqmx_backend import sync_waits
 
 pytestmark = pytest.mark.ros
 pytest.importorskip("nidaqmx", reason="nidaqmx (pip install 'nidaqmx[grpc]') is not installed")
@@ -300,8 +300,8 @@ def test_real_time_over_grpc_on_the_cards_clock_misses_no_edge_and_tracks_as_loc
         # it must do; whether the loop then holds the clock cannot be checked here
         pytest.skip(f"{rate:g} Hz over gRPC cannot be held on this machine now: {refused[0]}")
     # the waits after activation find the clock ran on while inactive: forgiven until one is
-    # on time (SYNC_WAITS); every later one is a latched fault (faults == 0 below)
-    assert int(status["late_sample_clocks"]) <= SYNC_WAITS, (status, text)
+    # on time (sync_waits); every later one is a latched fault (faults == 0 below)
+    assert int(status["late_sample_clocks"]) <= sync_waits(rate), (status, text)
     assert status["faults"] == "0" and status["state"] == "ok", (status.get("fault"), text)
     assert int(status["samples"]) >= 60.0 * rate
     tracked = report.load_run(bag).overall

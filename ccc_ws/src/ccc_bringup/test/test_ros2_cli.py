@@ -290,6 +290,7 @@ def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
     until_ns = applied_ns + 0.05e9
     wait_until(lambda: commands and stamp_ns(commands[-1]) > until_ns, 120.0, "samples")
     assert launch.interrupt() == 0, launch.text()
+    tuned_log = launch.text()
     tuned, tuned_errors = by_sample(list(commands)), by_sample(list(errors))
 
     reference_commands = graph.collect(Vector3Stamped, "/stage/command", RECORD)
@@ -308,7 +309,10 @@ def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
     ks = [k for k in span if k in tuned and k in reference]
     assert len(ks) >= 0.99 * len(span), f"{len(ks)} common samples of {len(span)}"
     differs = [k for k in ks if np.max(np.abs(np.subtract(tuned[k], reference[k]))) > 1e-12]
-    assert differs, f"no command changed after kp_x was set at {applied_ns * 1e-9:.3f} s"
+    assert differs, (
+        f"no command changed after kp_x was set at {applied_ns * 1e-9:.3f} s; configurations "
+        f"{[c.data for c in configs]}; the launch said:\n{tuned_log[-3000:]}"
+    )
     k = differs[0]
     assert k - 1 in ks and k - 1 in tuned_errors, f"sample {k - 1}, just before the change, missed"
     assert k - span.start > 100, f"only samples {span.start}.. seen, the change at {k}"

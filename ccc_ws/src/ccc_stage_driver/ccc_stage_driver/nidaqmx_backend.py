@@ -76,8 +76,19 @@ SENSOR_V_PER_M_DEFAULT = 2.0e5
 #: default (as warnings, positive, with late errors converted to warnings).
 LATE_ERROR_CODES = frozenset({-209800, -209801, -209802, -209803, -200843, -201027})
 #: Late waits forgiven after arming the missed-clock fault, until one is on time: the loop
-#: getting onto a clock that ran on while it was inactive (arm_missed_clock_fault).
+#: getting onto a clock that ran on while it was inactive (arm_missed_clock_fault). At least
+#: SYNC_WAITS, and as many as fit in SYNC_SECONDS of the clock (sync_waits): a late wait returns
+#: at once, off the edges, and over gRPC the wait after it arrives 2-3 ms later, after the next
+#: edge about half the time at 200 Hz (with 3 forgiven, most 5 s runs at 200 Hz faulted 0.1-0.6 s
+#: after activation).
 SYNC_WAITS = 3
+SYNC_SECONDS = 0.25
+
+
+def sync_waits(control_rate_hz: float) -> int:
+    """``max(SYNC_WAITS, ceil(SYNC_SECONDS f_s))``: late waits forgiven while getting on the clock."""
+    return max(SYNC_WAITS, math.ceil(SYNC_SECONDS * control_rate_hz))
+
 
 #: The driver's ROS parameters of this backend and their defaults (the parameter table is built
 #: from these names; settings_from_parameters reads them).
@@ -680,7 +691,7 @@ class NidaqmxBackend:
         """
         ``armed``: a missed sample clock raises :class:`BackendFault` once (the driver's fault).
 
-        The waits after arming are forgiven until one is on time, at most SYNC_WAITS of them:
+        The waits after arming are forgiven until one is on time, at most ``sync_waits`` of them:
         the card's clock ran on while nobody waited (configured but inactive, or after a ramp),
         so DAQmx reports missed edges for the first, and a late wait returns at once, off the
         edges, so over a slow transport the next may be late too. A fault disarms (the driver
@@ -688,7 +699,7 @@ class NidaqmxBackend:
         ramps: counted only). Unarmed, late waits are counted only.
         """
         self._late_is_fault = bool(armed)
-        self._forgive_late = SYNC_WAITS if armed else 0
+        self._forgive_late = sync_waits(self.control_rate_hz) if armed else 0
 
     def wait_for_sample_clock(self) -> bool:
         """

@@ -42,6 +42,7 @@ from ccc_stage_driver.nidaqmx_backend import (  # noqa: E402
     NidaqmxBackend,
     NidaqmxSettings,
     settings_from_parameters,
+    sync_waits,
     validate_nidaqmx_settings,
 )
 from ccc_stage_driver.sim_backend import SimBackend  # noqa: E402
@@ -399,6 +400,30 @@ def test_armed_a_missed_sample_clock_is_a_fault_once_after_the_forgiven_first_wa
     # one fault only: later missed clocks are counted while the driver ramps to safe
     late = [stage.wait_for_sample_clock() for _ in range(30)]
     assert sum(late) == 1 and stage.late_sample_clocks == 4
+    stage.arm_missed_clock_fault(False)
+    assert stage.close(np.zeros(2)) is None
+
+
+def test_getting_on_the_clock_forgives_a_quarter_second_of_late_waits_and_no_more(
+    fake: tuple[str, Any],
+) -> None:
+    """Over gRPC a late wait's successor is often late too: forgiven up to ``sync_waits``."""
+    assert [sync_waits(rate) for rate in (1.0, 10.0, 100.0, 200.0, 1000.0)] == [3, 3, 25, 50, 250]
+    address, servicer = fake
+    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), 40.0, np.zeros(2))
+    stage.connect()
+    for k in range(9):  # nine late waits in a row: forgiven (sync_waits(40) = 10)
+        servicer.inject_late(after_samples=2 * k, missed=1)
+    stage.arm_missed_clock_fault(True)
+    late = [stage.wait_for_sample_clock() for _ in range(12)]
+    assert late == [True] * 9 + [False] * 3
+    stage.arm_missed_clock_fault(True)
+    for k in range(11):  # one more than forgiven: the eleventh is the fault
+        servicer.inject_late(after_samples=servicer.samples + 2 * k, missed=1)
+    with pytest.raises(BackendFault, match="missed sample clock"):
+        for _ in range(11):
+            stage.wait_for_sample_clock()
+    assert stage.late_sample_clocks == 9 + 11
     stage.arm_missed_clock_fault(False)
     assert stage.close(np.zeros(2)) is None
 
