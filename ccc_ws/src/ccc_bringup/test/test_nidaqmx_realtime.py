@@ -261,11 +261,10 @@ def recorded_run(tmp_path: Path, name: str, address: str, rate: float, lockstep:
     return status, bag, lines
 
 
-#: The 60 s real-time runs need the two cores to themselves more than CI gives them: on this
-#: shared VM (other work at load 6-15, a SCHED_FIFO benchmark, Python's GC in the driver) the
-#: driver stalled 4-9 ms now and then even at SCHED_FIFO, a missed clock at 100-200 Hz after
-#: 3-6 s in most runs; one 60 s run at 100 Hz held (0 missed). Opt in where the machine is
-#: quiet: CCC_REALTIME_TESTS=1.
+#: The 60 s real-time runs need the two cores to themselves more than CI gives them. On this VM,
+#: with the driver's real-time policy, 100 Hz held 60 s in 3 of 7 quiet runs (a missed clock
+#: after 2.5-37 s in the others; the driver stalls 4-5 ms now and then) and 200 Hz seldom 5 s
+#: (docs/hardware.md). Opt in where the machine is quiet: CCC_REALTIME_TESTS=1.
 REALTIME_TESTS = os.environ.get("CCC_REALTIME_TESTS") == "1"
 
 
