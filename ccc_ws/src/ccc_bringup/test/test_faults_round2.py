@@ -106,13 +106,21 @@ def test_a_restarted_controller_is_not_a_second_commander_beside_its_dead_endpoi
     controller.popen.send_signal(signal.SIGKILL)
     controller.popen.wait(10)
     wait_until(lambda: driver_status(arrays).get("state") == "stale", 10.0, "the driver stale")
-    processes += start_suite(env=env, echo=False, specs=spec("ccc_controller"))
-    wait_until(
-        lambda: driver_status(arrays).get("state") == "ok"
-        and controller_status(arrays).get("message") == "controlling",
-        20.0,
-        "the restarted controller tracking",
-    )
+    restarted = start_suite(env=env, echo=False, specs=spec("ccc_controller"))
+    processes += restarted
+    try:
+        wait_until(
+            lambda: driver_status(arrays).get("state") == "ok"
+            and controller_status(arrays).get("message") == "controlling",
+            20.0,
+            "the restarted controller tracking",
+        )
+    except TimeoutError as exc:
+        raise AssertionError(
+            f"{exc}: driver {driver_status(arrays)}, controller {controller_status(arrays)};\n"
+            f"driver said:\n{output_of(driver)[-2500:]}\nrestarted controller said:\n"
+            f"{output_of(restarted[0])[-2500:]}"
+        ) from None
     wait_until(
         lambda: "taken for a dead process's leftover endpoint" in output_of(driver),
         5.0,

@@ -150,6 +150,8 @@ class ControllerNode(Node):
             round(declared["saturation_time"] * self.control_rate),
             round(REACQUIRE_TIME_S * self.control_rate),
         )
+        # started (or restarted) while a path runs, the stage is wherever it was left
+        self.watchdog.reacquire("this controller started")
         self.fault: Optional[str] = None
         self._driver_holds_seen: Optional[int] = None
         self.create_service(Trigger, "~/reset", self._on_reset)

@@ -15,6 +15,10 @@ the driver follows again the stage is brought back from wherever the hold left i
 with a large error for as long as that takes: that is the hold's doing, not the gains'. Until
 the error first comes back within ``divergence_error`` (at most ``reacquire_samples`` samples)
 only chattering counts; a stage that does not come back in that time is reported as what it is.
+A controller starts the same way (:meth:`DivergenceWatchdog.reacquire`): one started, or
+restarted, while a path runs finds the stage wherever it was left, tens of um from the path, and
+brings it there saturated; that is the start's doing, not the gains'. Started at the path's start
+the error is within ``divergence_error`` at once and the judgement is the usual one.
 """
 
 from __future__ import annotations
@@ -41,7 +45,8 @@ class DivergenceWatchdog:
 
     def driver_held(self, reason: str) -> None:
         """The driver holds its output safe (``reason``): nothing to judge until it follows."""
-        self.held = self._hold_reason = reason
+        self.held = reason
+        self._hold_reason = f"the stage driver held its output safe ({reason})"
         self.reacquiring = 0
         self.reset()
 
@@ -50,6 +55,12 @@ class DivergenceWatchdog:
         if self.held is not None:
             self.held = None
             self.reacquiring = self.reacquire_samples
+        self.reset()
+
+    def reacquire(self, cause: str) -> None:
+        """The stage may be far from the path (``cause``: why): judged as after a hold."""
+        self._hold_reason = cause
+        self.reacquiring = self.reacquire_samples
         self.reset()
 
     def reset(self) -> None:
@@ -103,9 +114,9 @@ class DivergenceWatchdog:
         if not self.reacquiring:
             return (
                 f"the stage did not come back within divergence_error {self.divergence_error:g} m "
-                f"of the path in {self.reacquire_samples} samples after the stage driver held "
-                f"its output safe ({self._hold_reason}); error {error:.3g} m; commands stopped, "
-                "the driver ramps to its safe value; check the stage and the driver, then ~/reset"
+                f"of the path in {self.reacquire_samples} samples after {self._hold_reason}; "
+                f"error {error:.3g} m; commands stopped, the driver ramps to its safe value; "
+                "check the stage and the driver, then ~/reset"
             )
         if not out.saturated.any():
             if self._run:

@@ -76,3 +76,27 @@ def test_chattering_on_the_way_back_still_trips():
     reasons = [watchdog.update(output((10.0 if i % 2 else 0.0, 0.0), True, 35e-6), U_MIN, U_MAX)
                for i in range(50)]
     assert reasons[-1].startswith("diverging") and "banging across 10 V" in reasons[-1]
+
+
+def test_a_controller_started_beside_a_running_path_brings_the_stage_back_unblamed():
+    """Restarted mid-path, the stage 25 um off at the safe value: judged as after a hold."""
+    watchdog = DivergenceWatchdog(20e-6, 50, reacquire_samples=300)
+    watchdog.reacquire("this controller started")
+    far = output((10.0, 10.0), True, 25.4e-6)
+    assert all(watchdog.update(far, U_MIN, U_MAX) is None for _ in range(200))
+    assert watchdog.update(output((1.0, 1.0), False, 1e-6), U_MIN, U_MAX) is None  # on the path
+    reasons = [watchdog.update(far, U_MIN, U_MAX) for _ in range(50)]  # then the usual rule
+    assert reasons[-1].startswith("diverging") and not any(reasons[:-1])
+    never_back = DivergenceWatchdog(20e-6, 50, reacquire_samples=300)
+    never_back.reacquire("this controller started")
+    reasons = [never_back.update(far, U_MIN, U_MAX) for _ in range(300)]
+    assert reasons[:-1] == [None] * 299
+    assert "in 300 samples after this controller started" in reasons[-1]
+
+
+def test_a_controller_started_at_the_path_start_is_judged_from_its_first_sample():
+    watchdog = DivergenceWatchdog(20e-6, 50, reacquire_samples=3000)
+    watchdog.reacquire("this controller started")
+    assert watchdog.update(output((0.0, 0.0), False, 1e-9), U_MIN, U_MAX) is None
+    reasons = [watchdog.update(output((10.0, 5.0), True, 30e-6), U_MIN, U_MAX) for _ in range(50)]
+    assert reasons[-1].startswith("diverging") and not any(reasons[:-1])

@@ -86,7 +86,7 @@ SYNC_SECONDS = 0.25
 
 
 def sync_waits(control_rate_hz: float) -> int:
-    """``max(SYNC_WAITS, ceil(SYNC_SECONDS f_s))``: late waits forgiven while getting on the clock."""
+    """``max(SYNC_WAITS, ceil(SYNC_SECONDS f_s))``: late waits forgiven getting on the clock."""
     return max(SYNC_WAITS, math.ceil(SYNC_SECONDS * control_rate_hz))
 
 
