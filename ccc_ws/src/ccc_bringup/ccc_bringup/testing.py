@@ -37,7 +37,7 @@ from ccc_bringup.ros_processes import ros_processes
 from ccc_common.qos import STREAM
 
 
-#: Private domains: Fast DDS takes 0..232; below 120 are a user's own and ``make test``'s.
+#: Private domains (Fast DDS takes 0..232): above the low ones a lab's own graph usually uses.
 PRIVATE_DOMAINS = range(120, 231)
 _next_domains = itertools.islice(
     itertools.cycle(PRIVATE_DOMAINS), random.randrange(len(PRIVATE_DOMAINS)), None
