@@ -417,30 +417,21 @@ def nidaqmx_configuration() -> tuple[Optional[dict], str]:
 
 def run_nidaqmx(policy: bool, seconds: float, rate: float, observe: bool) -> dict[str, Any]:
     """The nidaqmx backend against the fake server on wall time (issue 17's ``--clock wall``)."""
-    # the fake stands for hardware: the hog must not move its clock or its answers (SCHED_FIFO
-    # 20 where granted, below the driver's policy priority), with or without the driver's policy
-    fifo = ["chrt", "-f", "20"]
-    if not shutil.which("chrt") or subprocess.run([*fifo, "true"], capture_output=True).returncode:
-        fifo = []
-    server = subprocess.Popen(
-        [*fifo, sys.executable, "-m", "ccc_stage_driver.daqmx_fake_server", "--port", "0",
-         "--clock", "wall", *NI_CALL_LATENCY],  # the rate is the task's, set by the driver
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
-        env=dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p)))
-    try:
-        address = None
-        deadline = time.monotonic() + 30
-        while address is None and time.monotonic() < deadline:
-            line = server.stdout.readline() if server.stdout else ""
-            match = re.search(r"(127\.0\.0\.1|localhost):(\d+)", line)
-            address = match.group(0) if match else None
-        if address is None:
-            return {"kind": "nidaqmx", "error": "the fake server printed no address"}
-        extra = {"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address}}
-        return measure_suite("separate", rate, policy, extra, seconds=seconds, observe=observe)
-    finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        server.wait(10)
+    from ccc_bringup.testing import fifo_prefix, start_fake_daq
+
+    # the fake stands for hardware: the hog must not move its clock or its answers (FIFO 20
+    # where granted, below the driver's policy), with or without the driver's policy; the rate
+    # is the task's, set by the driver
+    with tempfile.TemporaryDirectory() as folder:
+        server, address = start_fake_daq(
+            Path(folder) / "ao.jsonl", "--clock", "wall", *NI_CALL_LATENCY, prefix=fifo_prefix()
+        )
+        try:
+            extra = {"stage_driver": {"backend": "nidaqmx", "daq_grpc_address": address}}
+            return measure_suite("separate", rate, policy, extra, seconds=seconds, observe=observe)
+        finally:
+            server.terminate()
+            server.wait(10)
 
 
 # --- the report ------------------------------------------------------------------------------

@@ -8,10 +8,8 @@ talks to them the way the ``ros2`` CLI does (topics, parameter services).
 
 from __future__ import annotations
 
-import itertools
 import os
 from pathlib import Path
-import random
 import subprocess
 import sys
 import threading
@@ -33,36 +31,8 @@ import rclpy
 from rclpy.node import Node
 
 from ccc_bringup.launcher import NodeProcess, start_process, start_suite, stop_all
-from ccc_bringup.ros_processes import ros_processes
+from ccc_bringup.ros_processes import free_domain
 from ccc_common.qos import STREAM
-
-
-#: Private domains (Fast DDS takes 0..232): above the low ones a lab's own graph usually uses.
-PRIVATE_DOMAINS = range(120, 231)
-_next_domains = itertools.islice(
-    itertools.cycle(PRIVATE_DOMAINS), random.randrange(len(PRIVATE_DOMAINS)), None
-)
-
-
-def free_domain() -> str:
-    """
-    The next private domain no process on this machine runs in (``ros_processes``).
-
-    Handed out in turn from a random start, not drawn: one test session comes back to a domain
-    only after every other one, and never to one where something still runs (a suite an earlier
-    session or a benchmark left, which would join this test's graph). With localhost discovery
-    only this machine's processes can join.
-    """
-    own = os.getpid()
-    busy = {p.domain for pid, p in ros_processes().items() if pid != own}
-    for _ in PRIVATE_DOMAINS:
-        domain = str(next(_next_domains))
-        if domain not in busy:
-            return domain
-    raise RuntimeError(
-        f"every ROS domain {PRIVATE_DOMAINS.start}-{PRIVATE_DOMAINS.stop - 1} has a process in it "
-        "on this machine: stop the ROS processes left running (pgrep -af ccc_)"
-    )
 
 
 def private_ros_env() -> dict[str, str]:
@@ -273,6 +243,21 @@ __all__ = [
     "stop_all",
     "wait_until",
 ]
+
+
+def fifo_prefix(priority: int = 20) -> list[str]:
+    """
+    ``chrt -f PRIORITY`` where the OS grants SCHED_FIFO, else nothing (every thread inherits it).
+
+    For the fake card's server on wall time (:func:`start_fake_daq`): its clock stands for a
+    card's hardware, which load on this machine's cores must not move.
+    """
+    prefix = ["chrt", "-f", str(priority)]
+    try:
+        granted = subprocess.run([*prefix, "true"], capture_output=True).returncode == 0
+    except OSError:  # no chrt
+        granted = False
+    return prefix if granted else []
 
 
 def start_fake_daq(

@@ -30,6 +30,7 @@ from ccc_bringup.suite import command_line, lockstep_overrides, SUITE
 from ccc_bringup.testing import (
     diagnostic_status,
     DriverResponder,
+    fifo_prefix,
     GraphClient,
     private_ros_env,
     start_fake_daq,
@@ -46,24 +47,6 @@ pytest.importorskip("grpc", reason="grpcio (pip install 'nidaqmx[grpc]') is not 
 DRIVER = [spec for spec in SUITE if spec.executable == "stage_driver"]
 #: Transport latency of every call, as the issue measured NI's server over a network.
 LATENCY = ("--call-latency", "0.7ms", "--call-jitter", "0.2ms")
-
-
-def real_time_prefix(priority: int = 20) -> list[str]:
-    """
-    ``chrt -f 20`` where the OS grants SCHED_FIFO (every thread of the process inherits it).
-
-    For the fake card's server: its clock is hardware on a real card, so load on this
-    machine's cores must not move it. The driver gets its priority from its own
-    ``realtime_priority`` (:data:`REAL_TIME_POLICY`), above the server's. The controller stays at
-    normal priority: a late answer is a late command (counted), not a missed clock, and at
-    real-time priority its reference chunks would hold the driver's core.
-    """
-    prefix = ["chrt", "-f", str(priority)]
-    try:
-        granted = subprocess.run([*prefix, "true"], capture_output=True).returncode == 0
-    except OSError:
-        granted = False
-    return prefix if granted else []
 
 
 #: The driver's real-time policy (docs/realtime.md) as a lab sets it for a card's clock: FIFO above
@@ -282,7 +265,9 @@ def test_real_time_over_grpc_on_the_cards_clock_misses_no_edge_and_tracks_as_loc
     from ccc_tools import report
 
     writes = tmp_path / "ao.jsonl"
-    prefix = real_time_prefix()
+    # the fake card's clock at FIFO 20, below the driver's policy; the controller stays at
+    # normal priority: a late answer is a late command (counted), not a missed clock
+    prefix = fifo_prefix()
     server, address = start_fake_daq(writes, "--clock", "wall", *LATENCY, prefix=prefix)
     try:
         status, bag, lines = recorded_run(tmp_path, "realtime", address, rate, False, 60.0)
