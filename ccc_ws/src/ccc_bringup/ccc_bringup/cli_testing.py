@@ -119,6 +119,17 @@ def build_workspace(repo: Path, root: Path, setup: str) -> Workspace:
     return Workspace(root, setup, time.monotonic() - start)
 
 
+def _as_from_a_terminal() -> None:
+    """
+    SIGINT at its default, as in a command typed at a terminal.
+
+    A test run started in the background of a shell without job control (``make test &``, a
+    CI runner's script) inherits SIGINT ignored, and so would every ``ros2 launch`` it starts:
+    launch then never sees the Ctrl-C a test sends it (measured: still running 40 s after it).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Started:
     """A long-running command (``ros2 launch``, ``ros2 run``) in its own process group."""
 
@@ -221,6 +232,7 @@ class Cli:
             stderr=subprocess.STDOUT,
             text=True,
             start_new_session=True,
+            preexec_fn=_as_from_a_terminal,
         )
 
     def run(self, line: str, cwd: Optional[Path] = None, timeout: float = 90.0) -> str:

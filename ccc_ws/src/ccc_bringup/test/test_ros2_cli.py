@@ -272,11 +272,12 @@ def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
     """
     ``ros2 param set /ccc_controller kp_x 5000.0`` in a lockstep launch.
 
-    Beside a second lockstep launch without the set (deterministic: the same commands for as
-    long as it runs), the commands are equal up to one sample k; there the x command differs by
-    exactly what the bumpless transfer leaves, the new gain on the change of error,
-    ``dkp (e_k - e_(k-1))`` (law.set_gains), and y not at all. k is the first sample after the new
-    configuration's stamp (within one /clock period: the controller's clock).
+    Up to the configuration's stamp (the last sample answered before the set) the commands equal
+    the offline core's run without the set (the lockstep launch is deterministic). After it the
+    new gain acts on the change of error only (law.set_gains): sample k's x command differs by
+    ``dkp (e_k - e_k0)``, k0 the stamp's sample, y not at all. The first command that differs is
+    the first after k0 whose x error moved (the 16-bit sensor reads an axis at rest the same
+    for a few samples).
     """
     commands = graph.collect(Vector3Stamped, "/stage/command", RECORD)
     errors = graph.collect(Vector3Stamped, "/ccc/tracking_error", RECORD)
@@ -284,48 +285,39 @@ def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
     cli.run("ros2 daemon start")  # up before the nodes: it knows them as soon as they are there
     launch = cli.start(readme(f"{LAUNCH} lockstep:=true"))
     cli.wait_for_nodes(SUITE_NODES)
+    # lockstep starts once the suite's subscribers matched; this test's may take a discovery
+    # period (3 s) more, and the set must come after they see the run
+    wait_until(lambda: commands and errors, 120.0, "this test's subscriptions to match")
     output = cli.run(readme("ros2 param set /ccc_controller kp_x 5000.0"))
     assert "Set parameter successful" in output, output
     assert parameter_value(cli.run("ros2 param get /ccc_controller kp_x")) == 5000.0
     new = [json.loads(c.data) for c in configs if json.loads(c.data)["kp_x"] == 5000.0]
     assert new, "no /ccc/controller_config with kp_x 5000.0"
-    applied_ns = new[0]["stamp_ns"]
-    until_ns = applied_ns + 0.05e9
-    wait_until(lambda: commands and stamp_ns(commands[-1]) > until_ns, 120.0, "samples")
+    k0 = round(new[0]["stamp_ns"] * RATE / 1e9)
+    until_k = k0 + 200  # the x error moves within a few samples (298 of 9000 steps it does not)
+    wait_until(lambda: round(stamp_ns(commands[-1]) * RATE / 1e9) > until_k, 120.0, "samples")
     assert launch.interrupt() == 0, launch.text()
-    tuned_log = launch.text()
     tuned, tuned_errors = by_sample(list(commands)), by_sample(list(errors))
 
-    reference_commands = graph.collect(Vector3Stamped, "/stage/command", RECORD)
-    reference_run = cli.start(f"{LAUNCH} lockstep:=true")
-    wait_until(
-        lambda: reference_commands and stamp_ns(reference_commands[-1]) > until_ns,
-        180.0,
-        "the run without the set to pass the same sample",
-    )
-    assert reference_run.interrupt() == 0, reference_run.text()
-    reference = by_sample(list(reference_commands))
-
-    # this test's subscriptions may match after the first samples (lockstep starts once the
-    # controller has matched), and a loaded machine may drop a few for a slow reader
-    span = range(max(min(tuned), min(reference)), int(until_ns * RATE / 1e9))
-    ks = [k for k in span if k in tuned and k in reference]
-    assert len(ks) >= 0.99 * len(span), f"{len(ks)} common samples of {len(span)}"
-    differs = [k for k in ks if np.max(np.abs(np.subtract(tuned[k], reference[k]))) > 1e-12]
-    assert differs, (
-        f"no command changed after kp_x was set at {applied_ns * 1e-9:.3f} s; configurations "
-        f"{[c.data for c in configs]}; the launch said:\n{tuned_log[-3000:]}"
+    offline = experiment.run("line_circle", "pi+ccc", RATE, seed=0)
+    span = range(min(tuned), until_k)
+    assert k0 - 100 in span, f"commands seen from sample {span.start} only, the set at {k0}"
+    ks = [k for k in span if k in tuned]
+    assert len(ks) >= 0.99 * len(span), f"{len(ks)} samples of {len(span)}"
+    differs = [k for k in ks if np.max(np.abs(np.subtract(tuned[k], offline.command[k]))) > 1e-9]
+    assert differs and differs[0] > k0, (
+        f"the commands differ from the run without the set from sample {differs[:1]}; the "
+        f"configuration applies after sample {k0}"
     )
     k = differs[0]
-    assert k - 1 in ks and k - 1 in tuned_errors, f"sample {k - 1}, just before the change, missed"
-    assert k - span.start > 100, f"only samples {span.start}.. seen, the change at {k}"
-    stage_k = k / RATE
-    assert applied_ns * 1e-9 - 1e-9 <= stage_k <= applied_ns * 1e-9 + 0.01 + 2 / RATE, (
-        f"first changed command at {stage_k:.3f} s, configuration applied at "
-        f"{applied_ns * 1e-9:.3f} s"
+    assert all(j in tuned_errors for j in range(k0, k + 1)), f"errors {k0}..{k} not all seen"
+    moved = [j for j in range(k0 + 1, k + 1) if tuned_errors[j][0] != tuned_errors[k0][0]]
+    assert moved and moved[0] == k, (
+        f"first changed command at sample {k}, the x error first moved at {moved[:1]} after the "
+        f"set (sample {k0})"
     )
-    step = np.subtract(tuned[k], reference[k])
-    expected_x = 5000.0 * (tuned_errors[k][0] - tuned_errors[k - 1][0])
+    step = np.subtract(tuned[k], offline.command[k])
+    expected_x = 5000.0 * (tuned_errors[k][0] - tuned_errors[k0][0])
     assert abs(step[0] - expected_x) < 1e-9 and abs(step[1]) < 1e-12, (
         f"command changed by {step} V at the switch, bumpless transfer leaves ({expected_x}, 0)"
     )

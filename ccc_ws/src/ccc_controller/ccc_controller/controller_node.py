@@ -228,9 +228,16 @@ class ControllerNode(Node):
         )
 
     def _publish_config(self, values: Mapping[str, Any]) -> None:
-        document = dict(
-            values, control_rate=self.control_rate, stamp_ns=self.get_clock().now().nanoseconds
-        )
+        """
+        The configuration in force, stamped: it applies to every sample stamped after ``stamp_ns``.
+
+        The stamp is the later of the node's clock and the last sample answered. In lockstep the
+        clock is ``/clock``, sent every ``clock_period`` (10 ms) and best effort: on its own it may
+        lag the samples, and a gain change would seem to act before it was made.
+        """
+        now_ns = self.get_clock().now().nanoseconds
+        answered_ns = self._last_answer[0] if self._last_answer is not None else 0
+        document = dict(values, control_rate=self.control_rate, stamp_ns=max(now_ns, answered_ns))
         self._config_pub.publish(String(data=json.dumps(document)))
 
     # reference --------------------------------------------------------------------------------
