@@ -67,7 +67,6 @@ ROS-free; needs ``nidaqmx[grpc]`` (grpcio, protobuf).
 from __future__ import annotations
 
 import argparse
-from concurrent import futures
 import dataclasses
 import json
 import os
@@ -86,6 +85,7 @@ from nidaqmx.error_codes import DAQmxErrors
 import numpy as np
 
 from ccc_sim.model import default_stage_yaml, PiezoStage, StageParams
+from ccc_stage_driver.nidaqmx_backend import started_thread_pool
 
 # DAQmx constants as raw numbers on the wire (nidaqmx.constants / nidaqmx.error_codes)
 HW_TIMED_SINGLE_POINT = 12522  # AcquisitionType.HW_TIMED_SINGLE_POINT
@@ -829,7 +829,7 @@ def start_server(
     ``server.stop(None)``.
     """
     servicer = FakeDaqServer(**options)
-    server = grpc.server(futures.ThreadPoolExecutor(max_workers=workers))
+    server = grpc.server(started_thread_pool(workers, "fake daqmx"))  # as NI's, ready
     nidaqmx_pb2_grpc.add_NiDAQmxServicer_to_server(servicer, server)
     bound = server.add_insecure_port(f"{host}:{port}")
     if not bound:

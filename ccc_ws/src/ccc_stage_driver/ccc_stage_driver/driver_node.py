@@ -86,6 +86,7 @@ from ccc_stage_driver.parameters import (
 from ccc_stage_driver.safety import CommandGuard, float_pair, GuardState, SensorMonitor
 from ccc_stage_driver.timing_budget import (
     assess,
+    EdgeEstimate,
     measure_round_trips,
     TimingBudget,
     wake_early_ns,
@@ -186,7 +187,6 @@ class StageDriver(LifecycleNode):
         self.active = False
         self._configure_problem: Optional[str] = None
         self._last_refusal_log = 0.0
-        self._last_clock_ns = 0
         self._configure_reading: Optional[np.ndarray] = None
         self._opening: Optional[StageBackend] = None  # connected by configure, not yet ours
         self._transition_problem: Optional[str] = None
@@ -197,6 +197,7 @@ class StageDriver(LifecycleNode):
         self._ramping_alone = False  # lockstep: ramping to safe on the driver's own clock
 
         self.period_ns = NS_PER_S / self.control_rate
+        self._edges = EdgeEstimate(self.period_ns)  # the card's sample clock (hardware-timed)
         self.k = 0
         self.sample_stamps: dict[
             int, int
@@ -363,6 +364,7 @@ class StageDriver(LifecycleNode):
             self.get_logger().error(self._transition_problem)
             return TransitionCallbackReturn.FAILURE
         self._backend_failures, self._retry_at_ns = 0, None
+        self._edges.reset()  # the card's clock ran on while inactive: found again by waiting
         # the realtime schedule and the stamps start now
         self._anchor_k = self._next_k
         self._anchor_mono_ns = time.monotonic_ns() + round(self.period_ns)
@@ -593,14 +595,12 @@ class StageDriver(LifecycleNode):
                 measured, self._configure_reading = self._configure_reading, None
             else:
                 if backend.hardware_timed:
-                    self._last_clock_ns = time.monotonic_ns()
                     if backend.wait_for_sample_clock():
                         self.counts["late_sample_clocks"] += 1
-                        # a late wait returns at once, off the edges: the next tick is due at
-                        # once, and its wait finds the next edge
-                        self._last_clock_ns -= round(self.period_ns)
+                        # a late wait returns at once, off the edges
+                        self._edges.late(time.monotonic_ns())
                     else:
-                        self._last_clock_ns = time.monotonic_ns()
+                        self._edges.on_time(time.monotonic_ns())
                 measured = backend.sample()
         except BackendFault as exc:
             self._fault(f"{self.backend_name} backend: {exc}")
@@ -757,13 +757,14 @@ class StageDriver(LifecycleNode):
             return self._lockstep_ramp_deadline_ns()
         if self._retry_at_ns is not None:
             return self._retry_at_ns
-        if self.backend is not None and self.backend.hardware_timed and self._last_clock_ns:
+        next_edge_ns = self._edges.next_edge_ns()
+        if self.backend is not None and self.backend.hardware_timed and next_edge_ns:
             # the card's sample clock paces the loop: the write goes out as soon as the command
             # for the last sample is there, at the latest the measured wake-up time before the
-            # next edge, and the backend waits for the edge (the monotonic clock and the card's
-            # drift apart, so the deadline follows the card's last edge). An emulator on virtual
-            # time makes an edge per wait: the deadline alone paces it.
-            deadline = self._last_clock_ns + round(self.period_ns) - self._wake_early_ns
+            # next edge, and the backend waits for the edge (the edges as estimated from the
+            # waits' returns, EdgeEstimate: the monotonic clock and the card's drift apart). An
+            # emulator on virtual time makes an edge per wait: the deadline alone paces it.
+            deadline = next_edge_ns - self._wake_early_ns
             on_a_clock = self._budget is not None and self._budget.wall_clock
             if on_a_clock and self.answered_k >= self.k:
                 return min(deadline, time.monotonic_ns())

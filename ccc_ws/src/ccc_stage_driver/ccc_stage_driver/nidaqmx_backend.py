@@ -37,10 +37,12 @@ from __future__ import annotations
 
 import collections
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 import ctypes
 import dataclasses
 import math
 import re
+import threading
 from typing import Any, Callable, Optional
 
 import numpy as np
@@ -315,6 +317,24 @@ def _first_line(text: Any) -> str:
     return ""
 
 
+#: Call threads of the pipelined gRPC calls: a period's write, wait and read are in flight at once.
+PIPELINED_CALLS = 3
+
+
+def started_thread_pool(workers: int, name: str) -> ThreadPoolExecutor:
+    """
+    A pool of ``workers`` threads, all started now.
+
+    A pool starts a thread when a task finds none idle: in a loop, a start of 0.1-6 ms (traced)
+    at the first period that has as many calls in flight.
+    """
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=name)
+    all_running = threading.Barrier(workers)
+    for started in [pool.submit(all_running.wait, 10.0) for _ in range(workers)]:
+        started.result()
+    return pool
+
+
 class NidaqmxBackend:
     """
     The stage through NI-DAQmx: HWTSP AI on the sample clock, AO clocked off it.
@@ -381,6 +401,7 @@ class NidaqmxBackend:
         self._read_request: Any = None
         self._write_future: Any = None  # pipelined: the calls in flight
         self._read_future: Any = None
+        self._call_threads: Optional[ThreadPoolExecutor] = None  # pipelined: who makes them
         self._in_flight = np.zeros(2)
         self._acknowledged: Optional[NDArray[np.float64]] = None
 
@@ -641,7 +662,21 @@ class NidaqmxBackend:
         """
         self._settle()
         self._pipelined = bool(enabled) and self._write_request is not None and self._running
+        if self._pipelined and self._call_threads is None:
+            self._call_threads = started_thread_pool(PIPELINED_CALLS, "daqmx call")
         return self._pipelined
+
+    def _in_flight_call(self, method: Any, request: Any) -> Any:
+        """
+        ``method(request)`` made on a call thread: its future (``result()``, ``cancel()``).
+
+        Not grpc's ``method.future``: its channel starts a Python thread whenever no call is in
+        flight, so once a period here. That start took 0.1-1.5 ms, up to 6 ms (traced at
+        200 Hz), and put the wait after its edge: a missed clock every few seconds. The call
+        threads are started once, before the loop (inheriting its real-time policy).
+        """
+        assert self._call_threads is not None
+        return self._call_threads.submit(method, request, timeout=self.io_timeout_s)
 
     def _answer(self, future: Any) -> Any:
         """The response of a gRPC future; its error as nidaqmx raises it (DaqError, RpcError)."""
@@ -716,10 +751,14 @@ class NidaqmxBackend:
                 if self._read_future is not None:  # a read nobody took: its sample is gone
                     self._read_future.cancel()
                 interpreter = self._ai._interpreter
-                waiting = interpreter._client.WaitForNextSampleClock.future(self._wait_request)
+                waiting = self._in_flight_call(
+                    interpreter._client.WaitForNextSampleClock, self._wait_request
+                )
                 # HWTSP: a read of a sample already read takes the next edge's, so it is
                 # answered right after the wait, with no round trip in between
-                self._read_future = interpreter._client.ReadAnalogF64.future(self._read_request)
+                self._read_future = self._in_flight_call(
+                    interpreter._client.ReadAnalogF64, self._read_request
+                )
                 late = self._wait_answer(self._answer(waiting))
             else:
                 late = self._wait()
@@ -783,7 +822,7 @@ class NidaqmxBackend:
             self._write_request.write_array.extend(self._command)
             self._in_flight[:] = self._command
             client = self._ao._interpreter._client
-            self._write_future = client.WriteAnalogF64.future(self._write_request)
+            self._write_future = self._in_flight_call(client.WriteAnalogF64, self._write_request)
             return
         try:
             self._writer.write_one_sample(self._command, timeout=self.io_timeout_s)
@@ -845,6 +884,9 @@ class NidaqmxBackend:
                 pass
         self._settle()
         self._pipelined = False
+        if self._call_threads is not None:
+            self._call_threads.shutdown(wait=False, cancel_futures=True)
+            self._call_threads = None
         if safe is not None and self._writer is not None and self._ai is not None:
             self._command[:] = safe
 

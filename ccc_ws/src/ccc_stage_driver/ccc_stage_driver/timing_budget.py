@@ -42,6 +42,7 @@ virtual time (one edge per wait) does not, and no budget applies to it. ROS-free
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Callable, Optional, Sequence
 
@@ -223,3 +224,57 @@ def summary(values: Sequence[float]) -> str:
     return (
         f"{np.median(array):.2f}/{np.quantile(array, HIGH_QUANTILE):.2f}/{array.max():.2f} ms"
     )
+
+
+#: How far each on-time wait pulls the edge estimate toward its return (fraction of the excess):
+#: enough to follow a card's clock that runs slower than this machine's (100 ppm is 0.5 us a
+#: period at 200 Hz, followed once the estimate lags 50 us), little enough that one return
+#: delayed by a stall moves it by 1 %.
+EDGE_CREEP = 0.01
+
+
+class EdgeEstimate:
+    """
+    When the card's sample clock edges happen, on this machine's monotonic clock (ns).
+
+    A wait returns at its edge plus the answer's way back (half a round trip, and any stall of
+    the transport or the scheduler: 0.3-0.9 ms over loopback gRPC with 0.7 ms of latency,
+    traced), so one return is a late, noisy view of its edge, and a deadline counted from the
+    last return starts late after every slow answer (traced at 200 Hz: one period in 6 s missed
+    its edge that way). The edges themselves are periodic, so the estimate is the earliest
+    return, carried one period per edge, crept toward the returns by EDGE_CREEP::
+
+        n   = max(1, floor((r_k - e_(k-1)) / T + 1/4))
+        e_k = min(e_(k-1) + n T, r_k)
+        e_k = e_k + EDGE_CREEP (r_k - e_k)                                      [ns]
+
+    ``r_k``: the return of the wait for edge k; ``T``: the period; ``n``: the edges since the
+    last wait, 1 unless the loop paused (a backend retry, a ramp): a return up to 3/4 of a
+    period late still counts as the next edge's. ROS-free.
+    """
+
+    def __init__(self, period_ns: float) -> None:
+        self.period_ns = float(period_ns)
+        self.edge_ns: Optional[float] = None  # the last edge waited for
+
+    def reset(self) -> None:
+        """Forget the edges (a new task: its clock starts anew)."""
+        self.edge_ns = None
+
+    def on_time(self, returned_ns: int) -> None:
+        """A wait returned at ``returned_ns``, on time: its edge is the next one."""
+        if self.edge_ns is None:
+            self.edge_ns = float(returned_ns)
+            return
+        edges = max(1, math.floor((returned_ns - self.edge_ns) / self.period_ns + 0.25))
+        edge = min(self.edge_ns + edges * self.period_ns, float(returned_ns))
+        self.edge_ns = edge + EDGE_CREEP * (returned_ns - edge)
+
+    def late(self, now_ns: int) -> None:
+        """A wait that was late returned at ``now_ns``, at once, off the edges: those passed."""
+        if self.edge_ns is not None and now_ns > self.edge_ns:
+            self.edge_ns += self.period_ns * ((now_ns - self.edge_ns) // self.period_ns)
+
+    def next_edge_ns(self) -> Optional[int]:
+        """The edge after the last one waited for; None before any wait."""
+        return None if self.edge_ns is None else round(self.edge_ns + self.period_ns)

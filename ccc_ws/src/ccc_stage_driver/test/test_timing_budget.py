@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import pytest
 
 from ccc_stage_driver.timing_budget import (
     assess,
+    EDGE_CREEP,
+    EdgeEstimate,
     HIGH_QUANTILE,
     measure_round_trips,
     PROBE_GAP_PERIODS,
@@ -120,3 +123,72 @@ def test_bad_input_is_refused() -> None:
         assess(RoundTrips((), (), (), (), False), 100.0)
     with pytest.raises(ValueError, match="positive rate"):
         assess(trips(1e-3), 0.0)
+
+
+# ---- the edge estimate --------------------------------------------------------------------------
+
+PERIOD_NS = 5_000_000  # 200 Hz
+
+
+def returns(edges_ns, latencies_ns):
+    """The returns of the waits for ``edges_ns``, each its edge plus its way back."""
+    return [int(e + lat) for e, lat in zip(edges_ns, latencies_ns)]
+
+
+def test_edge_estimate_follows_the_earliest_returns_not_the_last():
+    """Returns 0.3-0.9 ms after their edges (as traced over gRPC): the edge within 0.45 ms."""
+    rng = np.random.default_rng(0)
+    edges = 1_000_000_000 + PERIOD_NS * np.arange(2000)
+    latencies = rng.uniform(0.3e6, 0.9e6, edges.size)
+    estimate = EdgeEstimate(PERIOD_NS)
+    errors = []
+    for edge, returned in zip(edges, returns(edges, latencies)):
+        estimate.on_time(returned)
+        errors.append(estimate.edge_ns - edge)
+    errors = np.array(errors[20:])
+    # the last return alone would put the edge 0.3-0.9 ms late; the estimate sits near the least
+    assert 0.3e6 <= errors.min() and errors.max() <= 0.45e6, (errors.min(), errors.max())
+    assert np.median(errors) <= 0.35e6
+    assert estimate.next_edge_ns() == round(estimate.edge_ns + PERIOD_NS)
+
+
+def test_one_stalled_answer_moves_the_next_deadline_by_one_percent_of_the_stall():
+    estimate = EdgeEstimate(PERIOD_NS)
+    for k in range(10):
+        estimate.on_time(k * PERIOD_NS + 300_000)
+    before = estimate.next_edge_ns()
+    estimate.on_time(10 * PERIOD_NS + 300_000 + 3_000_000)  # answered 3 ms late
+    assert estimate.next_edge_ns() - before == PERIOD_NS + round(EDGE_CREEP * 3_000_000)
+
+
+@pytest.mark.parametrize("ppm", [-200.0, 200.0])
+def test_edge_estimate_follows_a_card_clock_that_drifts(ppm):
+    """A card's clock 200 ppm fast or slow: the estimate stays within 0.1 ms of the returns."""
+    period = PERIOD_NS * (1 + ppm * 1e-6)
+    edges = period * np.arange(20_000)  # 100 s
+    estimate = EdgeEstimate(PERIOD_NS)
+    for edge in edges:
+        estimate.on_time(int(edge + 300_000))
+    assert abs(estimate.edge_ns - (edges[-1] + 300_000)) < 100_000
+
+
+def test_a_late_wait_skips_the_edges_that_passed():
+    estimate = EdgeEstimate(PERIOD_NS)
+    assert estimate.next_edge_ns() is None
+    estimate.on_time(1_000_000)
+    estimate.late(1_000_000 + 2 * PERIOD_NS + 1_000)  # two edges passed unwaited
+    assert estimate.next_edge_ns() == 1_000_000 + 3 * PERIOD_NS
+    estimate.reset()
+    assert estimate.next_edge_ns() is None
+
+
+def test_after_a_pause_the_estimate_resumes_at_the_next_edge():
+    """A second without waits (a backend retry): the next return is that edge, not 200 behind."""
+    estimate = EdgeEstimate(PERIOD_NS)
+    for k in range(10):
+        estimate.on_time(k * PERIOD_NS + 300_000)
+    estimate.on_time(210 * PERIOD_NS + 300_000)
+    assert estimate.next_edge_ns() == 211 * PERIOD_NS + 300_000
+    # an answer 3/4 of a period late is still the next edge's
+    estimate.on_time(211 * PERIOD_NS + 300_000 + 3_700_000)
+    assert abs(estimate.next_edge_ns() - (212 * PERIOD_NS + 300_000)) < 0.02 * 3_700_000
