@@ -245,9 +245,9 @@ def recorded_run(tmp_path: Path, name: str, address: str, rate: float, lockstep:
 
 
 #: The 60 s real-time runs need the two cores to themselves more than CI gives them. On this VM,
-#: with the driver's real-time policy, 100 Hz held 60 s in 3 of 7 quiet runs (a missed clock
-#: after 2.5-37 s in the others; the driver stalls 4-5 ms now and then) and 200 Hz seldom 5 s
-#: (docs/hardware.md). Opt in where the machine is quiet: CCC_REALTIME_TESTS=1.
+#: with the driver's real-time policy, 100 Hz held 60 s in 5 of 6 quiet runs (a missed clock
+#: after about 2 s in the other; the driver's wake-ups are 1.6-5 ms late now and then) and
+#: 200 Hz seldom 5 s (docs/hardware.md). Opt in where the machine is quiet: CCC_REALTIME_TESTS=1.
 REALTIME_TESTS = os.environ.get("CCC_REALTIME_TESTS") == "1"
 
 

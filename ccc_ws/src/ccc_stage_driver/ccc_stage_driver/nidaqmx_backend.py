@@ -672,8 +672,9 @@ class NidaqmxBackend:
 
         Not grpc's ``method.future``: its channel starts a Python thread whenever no call is in
         flight, so once a period here. That start took 0.1-1.5 ms, up to 6 ms (traced at
-        200 Hz), and put the wait after its edge: a missed clock every few seconds. The call
-        threads are started once, before the loop (inheriting its real-time policy).
+        200 Hz), and a slow one put the wait after its edge: a missed clock. The call threads
+        are started once, before the loop (inheriting its real-time policy). A call nobody took
+        (a read after an error) keeps its thread until it returns, within ``io_timeout_s``.
         """
         assert self._call_threads is not None
         return self._call_threads.submit(method, request, timeout=self.io_timeout_s)
