@@ -240,9 +240,9 @@ class EdgeEstimate:
     A wait returns at its edge plus the answer's way back (half a round trip, and any stall of
     the transport or the scheduler: 0.3-0.9 ms over loopback gRPC with 0.7 ms of latency,
     traced), so one return is a late, noisy view of its edge, and a deadline counted from the
-    last return starts late after every slow answer (traced at 200 Hz: one period in 6 s missed
-    its edge that way). The edges themselves are periodic, so the estimate is the earliest
-    return, carried one period per edge, crept toward the returns by EDGE_CREEP::
+    last return starts late after every slow answer (traced at 200 Hz: a deadline 5.8 ms after
+    the one before, and its wait missed the edge). The edges are periodic, so the estimate is
+    the earliest return, carried one period per edge, crept toward the returns by EDGE_CREEP::
 
         n   = max(1, floor((r_k - e_(k-1)) / T + 1/4))
         e_k = min(e_(k-1) + n T, r_k)
@@ -258,7 +258,7 @@ class EdgeEstimate:
         self.edge_ns: Optional[float] = None  # the last edge waited for
 
     def reset(self) -> None:
-        """Forget the edges (a new task: its clock starts anew)."""
+        """Forget the edges: found again from the next waits (at activation)."""
         self.edge_ns = None
 
     def on_time(self, returned_ns: int) -> None:
