@@ -125,7 +125,7 @@ def _as_from_a_terminal() -> None:
 
     A test run started in the background of a shell without job control (``make test &``, a
     CI runner's script) inherits SIGINT ignored, and so would every ``ros2 launch`` it starts:
-    launch then never sees the Ctrl-C a test sends it (measured: still running 40 s after it).
+    launch then never sees the Ctrl-C a test sends it (measured: still running 10 min after it).
     """
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 

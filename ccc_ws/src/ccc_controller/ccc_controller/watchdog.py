@@ -40,26 +40,27 @@ class DivergenceWatchdog:
         self.reacquire_samples = max(1, int(reacquire_samples))
         self.held: Optional[str] = None  # why the driver holds its output safe
         self.reacquiring = 0  # samples left to come back after a hold
-        self._hold_reason = ""
+        self._reacquire_cause = ""  # why the stage may be far from the path
         self.reset()
 
     def driver_held(self, reason: str) -> None:
         """The driver holds its output safe (``reason``): nothing to judge until it follows."""
         self.held = reason
-        self._hold_reason = f"the stage driver held its output safe ({reason})"
+        self._reacquire_cause = f"the stage driver held its output safe ({reason})"
         self.reacquiring = 0
         self.reset()
 
     def driver_follows(self) -> None:
         """The driver follows commands again: the stage comes back from where the hold left it."""
-        if self.held is not None:
-            self.held = None
-            self.reacquiring = self.reacquire_samples
-        self.reset()
+        if self.held is None:
+            self.reset()
+            return
+        self.held = None
+        self.reacquire(self._reacquire_cause)
 
     def reacquire(self, cause: str) -> None:
         """The stage may be far from the path (``cause``: why): judged as after a hold."""
-        self._hold_reason = cause
+        self._reacquire_cause = cause
         self.reacquiring = self.reacquire_samples
         self.reset()
 
@@ -114,7 +115,7 @@ class DivergenceWatchdog:
         if not self.reacquiring:
             return (
                 f"the stage did not come back within divergence_error {self.divergence_error:g} m "
-                f"of the path in {self.reacquire_samples} samples after {self._hold_reason}; "
+                f"of the path in {self.reacquire_samples} samples after {self._reacquire_cause}; "
                 f"error {error:.3g} m; commands stopped, the driver ramps to its safe value; "
                 "check the stage and the driver, then ~/reset"
             )
