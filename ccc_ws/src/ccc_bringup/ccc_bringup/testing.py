@@ -70,6 +70,9 @@ def python_value(v: ParameterValue) -> Any:
     }.get(v.type)
 
 
+IDEMPOTENT_RESEND_AFTER = 3.0  # s; a parameter service answers in ms, even on a loaded machine
+
+
 class GraphClient:
     """An rclpy node in the test process, spun in a background thread."""
 
@@ -86,6 +89,7 @@ class GraphClient:
         self._executor = EventsExecutor(context=self.context)
         self._executor.add_node(self.node)
         self._lock = threading.Lock()
+        self._clients: dict[tuple[Any, str], Any] = {}
         self._running = True
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -108,20 +112,45 @@ class GraphClient:
         return received
 
     # parameter services (what `ros2 param get/set/describe` call) ------------------------------
-    def call(self, srv_type: Any, service: str, request: Any, timeout: float = 10.0) -> Any:
-        client = self.node.create_client(srv_type, service)
-        try:
-            if not client.wait_for_service(timeout_sec=timeout):
-                raise TimeoutError(f"service {service} not available after {timeout} s")
-            future = client.call_async(request)
-            deadline = time.monotonic() + timeout
-            while not future.done():
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"no answer from {service}")
-                time.sleep(0.01)
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+    def call(
+        self,
+        srv_type: Any,
+        service: str,
+        request: Any,
+        timeout: float = 10.0,
+        resend_after: Optional[float] = None,
+    ) -> Any:
+        """
+        One service call, its answer within ``timeout`` s.
+
+        The client is kept for later calls: Fast DDS drops a service's answer when the server has
+        not yet matched the client's response reader (it waits 100 ms for it, ros2/rmw_fastrtps
+        #390), which a loaded machine can exceed. A fresh client per call meets that race every
+        time; a kept one only once. ``resend_after``: for idempotent requests (parameters, state
+        queries), send the request again after that many seconds without an answer.
+        """
+        key = (srv_type, service)
+        with self._lock:
+            client = self._clients.get(key)
+            if client is None:
+                client = self._clients[key] = self.node.create_client(srv_type, service)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {service} not available after {timeout} s")
+        start = time.monotonic()
+        future = client.call_async(request)
+        sent = start
+        while not future.done():
+            now = time.monotonic()
+            if now > start + timeout:
+                raise TimeoutError(f"no answer from {service} in {timeout} s")
+            if resend_after is not None and now > sent + resend_after:
+                future, sent = client.call_async(request), now
+            time.sleep(0.01)
+        return future.result()
+
+    def call_idempotent(self, srv_type: Any, service: str, request: Any) -> Any:
+        """:meth:`call` for a request that may safely be sent twice (a parameter set, a query)."""
+        return self.call(srv_type, service, request, resend_after=IDEMPOTENT_RESEND_AFTER)
 
     # ``node``: a node name in the root namespace (``ccc_controller``) or fully qualified
     # (``/stage2/ccc_controller``), as ``ros2 param`` takes it
@@ -129,17 +158,18 @@ class GraphClient:
         request = SetParameters.Request(
             parameters=[ParameterMsg(name=k, value=parameter_value(v)) for k, v in values.items()]
         )
-        return list(self.call(SetParameters, f"{node_path(node)}/set_parameters", request).results)
+        service = f"{node_path(node)}/set_parameters"
+        return list(self.call_idempotent(SetParameters, service, request).results)
 
     def set_parameters_atomically(self, node: str, values: Mapping[str, Any]) -> Any:
         request = SetParametersAtomically.Request(
             parameters=[ParameterMsg(name=k, value=parameter_value(v)) for k, v in values.items()]
         )
         service = f"{node_path(node)}/set_parameters_atomically"
-        return self.call(SetParametersAtomically, service, request).result
+        return self.call_idempotent(SetParametersAtomically, service, request).result
 
     def get_parameters(self, node: str, names: Sequence[str]) -> dict[str, Any]:
-        response = self.call(
+        response = self.call_idempotent(
             GetParameters,
             f"{node_path(node)}/get_parameters",
             GetParameters.Request(names=list(names)),
@@ -148,7 +178,7 @@ class GraphClient:
 
     def describe_parameters(self, node: str, names: Sequence[str]) -> list:
         return list(
-            self.call(
+            self.call_idempotent(
                 DescribeParameters,
                 f"{node_path(node)}/describe_parameters",
                 DescribeParameters.Request(names=list(names)),

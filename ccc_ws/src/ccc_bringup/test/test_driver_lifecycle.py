@@ -50,7 +50,8 @@ def inactive_driver():
 
 
 def lifecycle_state(client: GraphClient) -> str:
-    return client.call(GetState, "/stage_driver/get_state", GetState.Request()).current_state.label
+    response = client.call_idempotent(GetState, "/stage_driver/get_state", GetState.Request())
+    return response.current_state.label
 
 
 def change_state(client: GraphClient, transition: int) -> bool:

@@ -41,12 +41,12 @@ def _set_arrays(client: GraphClient, values: dict) -> object:
         ]
     )
     service = "/ccc_controller/set_parameters_atomically"
-    return client.call(SetParametersAtomically, service, request).result
+    return client.call_idempotent(SetParametersAtomically, service, request).result
 
 
 def _get_array(client: GraphClient, name: str) -> list:
     request = GetParameters.Request(names=[name])
-    response = client.call(GetParameters, "/ccc_controller/get_parameters", request)
+    response = client.call_idempotent(GetParameters, "/ccc_controller/get_parameters", request)
     return list(response.values[0].double_array_value)
 
 

@@ -205,12 +205,18 @@ class BagRecorder(Node):
         self._recorded: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self._last_logged_on_disk = 0
-        self.get_logger().info(f"recording to {self._bag.folder}: {', '.join(self._wanted)}")
-        self._discover()
-        self._discovery_timer = self.create_timer(
-            float(declared["discovery_period"]), self._discover
-        )
-        self._flush_timer = self.create_timer(flush_period / 2.0, self._flush_if_due)
+        try:
+            self._discover()
+            self._discovery_timer = self.create_timer(
+                float(declared["discovery_period"]), self._discover
+            )
+            self._flush_timer = self.create_timer(flush_period / 2.0, self._flush_if_due)
+            self.get_logger().info(f"recording to {self._bag.folder}: {', '.join(self._wanted)}")
+        except BaseException:
+            # Ctrl-C during start-up interrupts this constructor: the folder is on disk already,
+            # so leave it a readable (empty) bag rather than one without metadata.yaml
+            self.close_bag()
+            raise
 
     def _discover(self) -> None:
         bag = self._bag

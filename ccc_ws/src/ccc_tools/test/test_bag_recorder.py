@@ -342,3 +342,36 @@ def test_existing_output_folder_is_refused_with_one_line(
         f"bag_recorder: cannot create bag {tmp_path}: it exists already; "
         "choose a new output folder"
     ]
+
+
+@pytest.mark.ros
+def test_ctrl_c_in_the_recorders_start_up_leaves_a_readable_empty_bag(
+    tmp_path: Path, ros_env: dict[str, str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SIGINT during start-up interrupts the constructor; the bag folder it made gets metadata."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from ccc_tools.bag_recorder import BagRecorder
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", ros_env["ROS_DOMAIN_ID"])
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+    def interrupted(_self: BagRecorder) -> None:
+        raise KeyboardInterrupt  # what node_main's start-up signal handler raises
+
+    monkeypatch.setattr(BagRecorder, "_discover", interrupted)
+    bag = tmp_path / "run"
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            BagRecorder(
+                context=context, parameter_overrides=[Parameter("output", value=str(bag))]
+            )
+    finally:
+        rclpy.try_shutdown(context=context)
+    metadata = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert metadata["message_count"] == 0
+    with BagReader(bag) as reader:
+        assert reader.info.message_count == 0
