@@ -44,11 +44,12 @@ DESIGNED = config_file("ccc_commission", "designed_controller.yaml")
 
 def build(args: argparse.Namespace) -> Any:
     if args.raster:
-        # 21 lines of 20 um, 1 um apart, at `--raster` lines per second on the lines; the
-        # turnarounds' v^2 / R must be allowed (R = 0.5 um)
+        # 21 lines of 20 um, 1 um apart, at `--raster` lines per second on the lines; arc
+        # turnarounds need v^2 / R allowed (R = 0.5 um), smooth ones take the bound as their peak
         params = RasterParams(
             lines=21, line_length=20e-6, line_spacing=1e-6, speed=20e-6 * args.raster,
-            max_acceleration=10.0, overscan=args.overscan,
+            max_acceleration=args.raster_acceleration, overscan=args.overscan,
+            turnaround=args.turnaround,
         )
         return build_path("raster", params)
     return build_path(
@@ -108,6 +109,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="speed profile of line and circle (smooth: no velocity step)")
     parser.add_argument("--raster", type=float, help="lines per second of a 20 x 20 um raster")
     parser.add_argument("--overscan", type=float, default=1e-6, help="raster overscan (m)")
+    parser.add_argument("--turnaround", default="arc", choices=("arc", "smooth"),
+                        help="raster turnarounds: arcs, or smooth curvature (ccc_paths.scan)")
+    parser.add_argument("--raster-acceleration", type=float, default=10.0,
+                        help="raster max_acceleration (m/s^2): smooth turnarounds peak at it")
     parser.add_argument("--trials", type=int, default=10)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--rate", type=float, default=1000.0)

@@ -218,7 +218,14 @@ class DriverResponder:
 
     def wait_for(self, predicate, timeout: float, what: str) -> dict:
         start = len(self.diagnostics)
-        wait_until(lambda: any(predicate(d) for d in self.diagnostics[start:]), timeout, what)
+        try:
+            wait_until(lambda: any(predicate(d) for d in self.diagnostics[start:]), timeout, what)
+        except TimeoutError as error:
+            seen = [
+                {key: d.get(key) for key in ("state", "fault", "output_x", "output_y", "message")}
+                for d in self.diagnostics[start:][-3:]
+            ]
+            raise TimeoutError(f"{error}; the driver's last reports: {seen}") from None
         return next(d for d in self.diagnostics[start:] if predicate(d))
 
 

@@ -189,10 +189,14 @@ def test_commands_for_another_frame_are_refused_and_a_second_commander_is_a_faul
     responder.wait_for(lambda d: out(d) == (2.0, 2.0), 10.0, "commands applied")
     responder.frame_id = "other_stage"
     responder.command = (4.0, 4.0)
-    d = responder.wait_for(
+    since = len(responder.diagnostics)
+    responder.wait_for(
         lambda d: int(d["foreign_frame_commands"]) > 100, 5.0, "foreign frames counted"
     )
-    assert out(d) == (2.0, 2.0)
+    # never applied: the output holds 2 V, then (no command of its own for command_timeout,
+    # sooner than 100 foreign ones arrive on a loaded machine) ramps to the safe 0 V
+    outputs = [out(d) for d in responder.diagnostics[since:]]
+    assert all(0.0 <= x <= 2.0 and 0.0 <= y <= 2.0 for x, y in outputs), outputs
     responder.frame_id, responder.command = None, (2.0, 2.0)
 
     from geometry_msgs.msg import Vector3Stamped

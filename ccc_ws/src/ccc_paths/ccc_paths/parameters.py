@@ -26,6 +26,7 @@ from ccc_paths.scan import (
     ScanParams,
     SCANS,
     SpiralParams,
+    TURNAROUNDS,
 )
 
 NODE_NAME = "trajectory_publisher"
@@ -112,8 +113,15 @@ SCAN_TABLE: ParameterTable = (
     ParameterSpec(
         "raster_max_acceleration",
         _RASTER.max_acceleration,
-        "raster: bound on the turnarounds' v^2 / R",
+        "raster: bound on the turnarounds' acceleration (smooth ones peak at it)",
         **_ACCELERATION,
+    ),
+    ParameterSpec(
+        "raster_turnaround",
+        _RASTER.turnaround,
+        "raster: turnaround shape: arc (acceleration steps to v^2 / R) or smooth "
+        "(continuous curvature, acceleration rises from 0)",
+        choices=TURNAROUNDS,
     ),
     ParameterSpec(
         "raster_overscan",

@@ -2,17 +2,19 @@
 """
 A path repeated N times on one time base: the trials of iterative learning control (ROS-free).
 
-A path is ``lead + body``: the lead is its leading ``approach`` segments (from the rest point to
-the start of the work; run once), the body everything after. Repeated, the path is
+A path is ``lead + body``: the lead is its leading ``approach`` segments that end at rest (from
+the rest point towards the work; run once), the body everything after, a lead-in too. Repeated,
+the path is
 
-    lead, (body, return, dwell) x N
+    lead, (settle, body, return, settle) x N
 
 ``return`` is a smooth line from the body's end back to its start (only when they differ), at
-:data:`RETURN_SPEED` on average and at least :data:`MIN_RETURN_DURATION` long; ``dwell`` holds the
-start for :data:`TRIAL_GAP` s plus what makes one trial a whole number of samples at the sample
-rate. Every trial so has the same length ``M = trial_duration * f_s`` samples and the same
-reference at the same sample within it: the learned feed-forward is indexed by ``(k - k0) mod M``
-with ``k0 = trial_start * f_s``. With N = 1 the path is unchanged and its body is the one trial (so
+:data:`RETURN_SPEED` on average and at least :data:`MIN_RETURN_DURATION` long; the two
+``settle`` dwells hold the start for :data:`TRIAL_GAP` s together (:data:`SETTLE_BEFORE` of it
+before the body) plus what makes one trial a whole number of samples at the sample rate. Every
+trial so has the same length ``M = trial_duration * f_s`` samples and the same reference at the
+same sample within it: the learned feed-forward is indexed by ``(k - k0) mod M`` with
+``k0 = trial_start * f_s``. With N = 1 the path is unchanged and its body is the one trial (so
 a path run once gets the model-inverse feed-forward over its body).
 """
 
@@ -33,6 +35,9 @@ RETURN_SPEED = 20e-6
 MIN_RETURN_DURATION = 0.1
 #: s: dwell at the start point between trials (the loop settles before the next trial)
 TRIAL_GAP = 0.1
+#: s: the part of TRIAL_GAP that opens each trial, longer than the learning's taper (40 ms), so
+#: the taper never falls on the work (a lead-in, the first scan line)
+SETTLE_BEFORE = 0.05
 #: the trial is one sample more than covers it when the duration is within this of a whole count
 _WHOLE = 1e-9
 MAX_REPETITIONS = 1000
@@ -84,10 +89,26 @@ class TrialPlan:
 
 
 def _lead_count(segments: tuple[Segment, ...]) -> int:
+    """
+    The leading ``approach`` segments up to the last that ends at rest.
+
+    A lead-in that leaves rest for the work's speed (a scan's, at a step or along an S-curve)
+    belongs to the body: every trial then starts at rest after its dwell and runs its lead-in,
+    instead of stepping from rest straight into the work.
+    """
     count = 0
     while count < len(segments) - 1 and segments[count].label == LEAD_LABEL:
         count += 1
+    while count > 0 and not _ends_at_rest(segments[count - 1]):
+        count -= 1
     return count
+
+
+def _ends_at_rest(segment: Segment) -> bool:
+    if isinstance(segment, DwellSegment) or segment.profile == "smooth":
+        return True
+    plan = getattr(segment, "plan", None)
+    return plan is not None and plan.exit_speed == 0.0
 
 
 def repeat_path(
@@ -104,7 +125,9 @@ def repeat_path(
     if repetitions == 1:
         return path, TrialPlan(1, lead_duration, path.duration - lead_duration)
     start, end = body[0].start_point, body[-1].end_point
-    trial: list[Segment] = list(body)
+    # the learned signal is tapered to 0 over the trial's first and last 40 ms: at rest here
+    trial: list[Segment] = [DwellSegment(point=start, duration=SETTLE_BEFORE, label="settle")]
+    trial += body
     distance = math.dist(start, end)
     if distance > 0.0:
         trial.append(
@@ -116,9 +139,9 @@ def repeat_path(
                 profile="smooth",
             )
         )
-    duration = sum(s.duration for s in trial) + TRIAL_GAP
+    duration = sum(s.duration for s in trial) + TRIAL_GAP - SETTLE_BEFORE
     samples = math.ceil(duration * sample_rate - _WHOLE)
-    gap = TRIAL_GAP + samples / sample_rate - duration
+    gap = TRIAL_GAP - SETTLE_BEFORE + samples / sample_rate - duration
     trial.append(DwellSegment(point=start, duration=gap, label="settle"))
     trial_duration = samples / sample_rate
     total = (lead_duration + repetitions * trial_duration) * sample_rate

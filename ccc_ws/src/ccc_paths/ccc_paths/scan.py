@@ -17,7 +17,11 @@ raster:    ``lines`` scan lines of ``line_length`` at ``speed``, ``line_spacing`
            direction): a semicircle of diameter d = line_spacing when its acceleration
            2 v^2 / d <= max_acceleration, else an "omega" of three tangent arcs of radius
            R = v^2 / max_acceleration (away by beta, back by pi + 2 beta, away by beta, with
-           cos beta = (d + 2 R) / (4 R)), so v^2 / R never exceeds max_acceleration. Each line
+           cos beta = (d + 2 R) / (4 R)), so v^2 / R never exceeds max_acceleration
+           (``turnaround="arc"``). ``turnaround="smooth"``: the same away-back-away pattern with
+           the curvature of each turn a raised cosine (continuous curvature, so the acceleration
+           rises from 0 instead of stepping to v^2 / R), fitted with biarcs; see
+           :func:`smooth_turnaround`. Each line
            runs ``overscan`` further straight at both ends (labelled "turnaround"): the tracking
            lag (~43 ms with the shipped PI gains) cuts the curve at each turn, and the overscan
            lets that transient settle before the scored part, as an SPM overscans its lines.
@@ -37,8 +41,9 @@ length over the true time it spans, so the speed follows the Lissajous speed wit
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from fractions import Fraction
+from functools import lru_cache
 import math
 from typing import Any, Union
 
@@ -55,9 +60,11 @@ from ccc_paths.path import (
     point_pair,
     positive_number,
     Segment,
+    SpeedPlan,
 )
 
 SCANS = ("raster", "spiral", "lissajous")
+TURNAROUNDS = ("arc", "smooth")
 DEFAULT_CENTER: Point = (25e-6, 25e-6)
 DEFAULT_TOLERANCE = 0.05e-9  # m: the arcs' largest distance from the true spiral/Lissajous
 DEFAULT_MAX_ACCELERATION = 1e-3  # m/s^2: v^2 / R at 20 um/s on a 1 um raster is 8e-4
@@ -124,6 +131,9 @@ class RasterParams:
     lines: number of scan lines; line_length (m); line_spacing: distance between lines (m);
     speed: scan speed on lines and turnarounds (m/s); angle: fast-axis direction from +x (rad);
     max_acceleration: bound on the turnarounds' centripetal acceleration v^2 / R (m/s^2);
+    turnaround: "arc" (semicircle or omega of arcs: the acceleration steps to v^2 / R) or
+    "smooth" (raised-cosine curvature: the acceleration rises from 0 and back, peak
+    max_acceleration, see :func:`smooth_turnaround`);
     overscan: each line runs this much further straight at both ends, unscored, so the tracking
     transient of the turn settles before the scored part (m, 0: none);
     lead_length: lead-in and lead-out lines at the scan speed (m, 0: none); center: pattern centre
@@ -137,6 +147,7 @@ class RasterParams:
     speed: float = 20e-6
     angle: float = 0.0
     max_acceleration: float = DEFAULT_MAX_ACCELERATION
+    turnaround: str = "arc"
     overscan: float = 1e-6
     lead_length: float = 2e-6
     center: Point = DEFAULT_CENTER
@@ -146,6 +157,10 @@ class RasterParams:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "lines", _whole(self.lines, "lines", 1))
+        if self.turnaround not in TURNAROUNDS:
+            raise ValueError(
+                f"turnaround must be one of {TURNAROUNDS}, got {self.turnaround!r}"
+            )
         object.__setattr__(self, "angle", finite_number(self.angle, "angle"))
         object.__setattr__(self, "overscan", _non_negative(self.overscan, "overscan"))
         _check_common(self, ("line_length", "line_spacing", "speed"))
@@ -445,12 +460,15 @@ def _raster_scan(params: RasterParams, ends_only: bool = False) -> list[Segment]
     n = _left(u)
     centre = np.asarray(params.center)
     half, spacing, speed = 0.5 * params.line_length, params.line_spacing, params.speed
-    radius = params.turnaround_radius
-    if radius == 0.5 * spacing:
-        turn_pattern = [(radius, math.pi)]
+    if params.turnaround == "smooth":
+        smooth_turn = _fitted_turn(smooth_turnaround(spacing, speed, params.max_acceleration))
     else:
-        beta = math.acos((spacing + 2.0 * radius) / (4.0 * radius))
-        turn_pattern = [(-radius, beta), (radius, math.pi + 2.0 * beta), (-radius, beta)]
+        radius = params.turnaround_radius
+        if radius == 0.5 * spacing:
+            turn_pattern = [(radius, math.pi)]
+        else:
+            beta = math.acos((spacing + 2.0 * radius) / (4.0 * radius))
+            turn_pattern = [(-radius, beta), (radius, math.pi + 2.0 * beta), (-radius, beta)]
     scan: list[Segment] = []
     offset0 = -0.5 * (params.lines - 1) * spacing
     overscan = params.overscan
@@ -478,9 +496,12 @@ def _raster_scan(params: RasterParams, ends_only: bool = False) -> list[Segment]
         if index + 1 < params.lines:
             # Even lines run along +u and turn left towards +n, odd lines along -u turn right.
             heading = params.angle if sign > 0 else params.angle + math.pi
-            pattern = [(sign * rho, sweep) for rho, sweep in turn_pattern]
-            arcs, _, _ = _arc_chain(after, heading, pattern, speed, "turnaround")
-            scan.extend(arcs)
+            if params.turnaround == "smooth":
+                scan.extend(_placed(smooth_turn, after, heading, left=sign > 0))
+            else:
+                pattern = [(sign * rho, sweep) for rho, sweep in turn_pattern]
+                arcs, _, _ = _arc_chain(after, heading, pattern, speed, "turnaround")
+                scan.extend(arcs)
     first, last = scan[0], scan[-1]
     return _with_leads(
         scan,
@@ -491,6 +512,7 @@ def _raster_scan(params: RasterParams, ends_only: bool = False) -> list[Segment]
         np.subtract(last.end, last.start) / last.length,  # type: ignore[union-attr]
         speed,
         params.lead_length,
+        ramped=params.turnaround == "smooth",
     )
 
 
@@ -503,26 +525,44 @@ def _with_leads(
     end_tangent: FloatArray,
     end_speed: float,
     lead_length: float,
+    ramped: bool = False,
 ) -> list[Segment]:
-    """Put a lead-in before and a lead-out after the scan, straight and at the scan's speeds."""
+    """
+    Put a lead-in before and a lead-out after the scan, straight, tangent to its ends.
+
+    Unramped, they run at the scan's speeds, so the velocity steps from rest at the lead-in's
+    start (and to rest at the lead-out's end). ``ramped``: they speed up from rest to the scan's
+    speed v (and down to rest) along an S-curve of two constant-jerk pieces (a SpeedPlan): over a
+    lead of length L, each piece lasts T = L / v with jerk +-J, J = v / T^2 = v^3 / L^2 (m/s^3),
+    so the speed is v at L after 2 T with the acceleration continuous (peak J T = v^2 / L).
+    """
     if lead_length == 0.0:
         return scan
     lead_in_start, _ = _lead_points(start, start_tangent, lead_length)
     _, lead_out_end = _lead_points(end, end_tangent, lead_length)
     first, last = scan[0].start_point, scan[-1].end_point
-    lead_in = LineSegment(
-        start=(float(lead_in_start[0]), float(lead_in_start[1])),
-        end=first,
-        duration=lead_length / start_speed,
-        label="approach",
+    return [
+        _lead(tuple(float(c) for c in lead_in_start), first, start_speed, lead_length, ramped,
+              entering=True),
+        *scan,
+        _lead(last, tuple(float(c) for c in lead_out_end), end_speed, lead_length, ramped,
+              entering=False),
+    ]
+
+
+def _lead(
+    start: Any, end: Any, speed: float, length: float, ramped: bool, entering: bool
+) -> LineSegment:
+    if not ramped:
+        return LineSegment(start=start, end=end, duration=length / speed, label="approach")
+    piece = length / speed
+    jerk = speed / piece**2
+    pieces = ((piece, jerk), (piece, -jerk)) if entering else ((piece, -jerk), (piece, jerk))
+    plan = SpeedPlan(0.0 if entering else speed, pieces)
+    return LineSegment(
+        start=start, end=end, duration=plan.duration, label="approach", profile="planned",
+        plan=plan,
     )
-    lead_out = LineSegment(
-        start=last,
-        end=(float(lead_out_end[0]), float(lead_out_end[1])),
-        duration=lead_length / end_speed,
-        label="approach",
-    )
-    return [lead_in, *scan, lead_out]
 
 
 # --- biarc fit of a smooth curve --------------------------------------------------------------
@@ -693,24 +733,27 @@ def _concat(parts: list[_Primitives], order: Any) -> _Primitives:
 
 
 def _segments(
-    first: _Primitives, second: _Primitives, durations: tuple[FloatArray, FloatArray]
+    first: _Primitives,
+    second: _Primitives,
+    durations: tuple[FloatArray, FloatArray],
+    label: str = "scan",
 ) -> list[Segment]:
-    """Interleave the pieces' first and second arcs as "scan" segments with the durations (s)."""
+    """Interleave the pieces' first and second arcs as ``label`` segments, durations in s."""
     segments: list[Segment] = []
     for index in range(len(first.radius)):
         for primitives, duration in ((first, durations[0]), (second, durations[1])):
-            segments.append(_segment(primitives, index, float(duration[index])))
+            segments.append(_segment(primitives, index, float(duration[index]), label))
     return segments
 
 
-def _segment(primitives: _Primitives, index: int, duration: float) -> Segment:
+def _segment(primitives: _Primitives, index: int, duration: float, label: str) -> Segment:
     if primitives.is_line[index]:
         start, end = primitives.start[index], primitives.end[index]
         return LineSegment(
             start=(float(start[0]), float(start[1])),
             end=(float(end[0]), float(end[1])),
             duration=duration,
-            label="scan",
+            label=label,
         )
     return ArcSegment(
         center=(float(primitives.center[index, 0]), float(primitives.center[index, 1])),
@@ -718,8 +761,213 @@ def _segment(primitives: _Primitives, index: int, duration: float) -> Segment:
         start_angle=float(primitives.start_angle[index]),
         sweep=float(primitives.sweep[index]),
         duration=duration,
-        label="scan",
+        label=label,
     )
+
+
+# --- smooth turnarounds -----------------------------------------------------------------------
+
+_GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(8)
+_TURN_CELLS = 1024  # Hermite cells: their interpolation error is ~1e-19 m at 10 um
+_TURN_PIECES = 32  # biarc pieces before halving
+_SHAPE_SAMPLES = np.linspace(0.0, 1.0, 2049)
+
+
+@dataclass(frozen=True)
+class SmoothTurn:
+    """
+    A turnaround of length L (m) at constant ``speed`` (m/s) whose curvature is smooth.
+
+    In its own frame it starts at (0, 0) heading +x and turns left by pi. With x = s / L and
+    ``away`` = b >= 0 (rad):
+
+        kappa(s) = ((pi + b) (1 - cos(2 pi x)) - b (1 - cos(4 pi x))) / L          (1/m)
+        theta(s) = (pi + b) (x - sin(2 pi x) / (2 pi)) - b (x - sin(4 pi x) / (4 pi))
+
+    Curvature and its slope are 0 at both ends, so the acceleration v^2 kappa rises from 0 and
+    falls back to 0 (an arc steps it to v^2 / R), and nothing in it is faster than the second
+    harmonic of the turn, 2 v / L (Hz). b > 4 / 3 turns away first (kappa < 0 near the ends),
+    like the omega of arcs; kappa(L - s) = kappa(s), so theta(L - s) = pi - theta(s) and the turn
+    ends where it started along the line, offset sideways by L integral_0^1 sin(theta) dx.
+    """
+
+    length: float
+    away: float
+    speed: float
+
+    def heading(self, s: Any) -> FloatArray:
+        """theta(s) (rad) at arc lengths s (m), clipped to [0, length]."""
+        return _shape_heading(np.clip(np.asarray(s, dtype=float) / self.length, 0.0, 1.0),
+                              self.away)
+
+    @property
+    def peak_acceleration(self) -> float:
+        """Peak acceleration max v^2 |kappa| (m/s^2)."""
+        return self.speed**2 * _shape_peak(self.away) / self.length
+
+    @property
+    def peak_jerk(self) -> float:
+        """Peak jerk max v^3 |d kappa / ds| (m/s^3)."""
+        x, b = _SHAPE_SAMPLES, self.away
+        slope = (math.pi + b) * 2.0 * math.pi * np.sin(2.0 * math.pi * x) - b * 4.0 * math.pi * (
+            np.sin(4.0 * math.pi * x)
+        )
+        return float(self.speed**3 * np.abs(slope).max() / self.length**2)
+
+    def _cell_edges(self) -> FloatArray:
+        return np.linspace(0.0, self.length, _TURN_CELLS + 1)
+
+    def end_point(self) -> FloatArray:
+        """The end (m), 8-point Gauss-Legendre on each cell (exact to ~1e-19 m)."""
+        return self._cell_ends(self._cell_edges())[-1]
+
+    def _cell_ends(self, edges: FloatArray) -> FloatArray:
+        half = 0.5 * np.diff(edges)
+        nodes = (edges[:-1] + half)[:, None] + half[:, None] * _GAUSS_NODES
+        theta = self.heading(nodes)
+        steps = np.stack(
+            (
+                (np.cos(theta) * _GAUSS_WEIGHTS).sum(axis=1) * half,
+                (np.sin(theta) * _GAUSS_WEIGHTS).sum(axis=1) * half,
+            ),
+            axis=-1,
+        )
+        return np.vstack((np.zeros((1, 2)), np.cumsum(steps, axis=0)))
+
+    def curve(self) -> Callable[[FloatArray], tuple[FloatArray, FloatArray]]:
+        """
+        The curve s -> (points (N, 2) m, unit tangents (N, 2)), as :func:`_fit` takes one.
+
+        Points are cubic Hermite between the cell ends, with the exact tangents as slopes.
+        """
+        edges = self._cell_edges()
+        points = self._cell_ends(edges)
+        tangents = np.stack((np.cos(self.heading(edges)), np.sin(self.heading(edges))), -1)
+
+        def curve(s: FloatArray) -> tuple[FloatArray, FloatArray]:
+            s = np.clip(s, 0.0, self.length)
+            cell = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(edges) - 2)
+            h = (edges[cell + 1] - edges[cell])[:, None]
+            t = (s - edges[cell])[:, None] / h
+            position = (
+                (2 * t**3 - 3 * t**2 + 1) * points[cell]
+                + (t**3 - 2 * t**2 + t) * h * tangents[cell]
+                + (-2 * t**3 + 3 * t**2) * points[cell + 1]
+                + (t**3 - t**2) * h * tangents[cell + 1]
+            )
+            theta = self.heading(s)
+            return position, np.stack((np.cos(theta), np.sin(theta)), axis=-1)
+
+        return curve
+
+
+def _shape_heading(x: FloatArray, b: float) -> FloatArray:
+    return (math.pi + b) * (x - np.sin(2.0 * math.pi * x) / (2.0 * math.pi)) - b * (
+        x - np.sin(4.0 * math.pi * x) / (4.0 * math.pi)
+    )
+
+
+def _shape_offset(b: float) -> float:
+    """integral_0^1 sin(theta(x)) dx: the sideways offset of a turn of length 1 (Gauss)."""
+    edges = np.linspace(0.0, 1.0, 65)
+    half = 0.5 * np.diff(edges)
+    nodes = (edges[:-1] + half)[:, None] + half[:, None] * _GAUSS_NODES
+    return float((np.sin(_shape_heading(nodes, b)) * _GAUSS_WEIGHTS * half[:, None]).sum())
+
+
+def _shape_peak(b: float) -> float:
+    """Peak curvature of the unit turn, max |kappa| L (1)."""
+    x = _SHAPE_SAMPLES
+    kappa = (math.pi + b) * (1.0 - np.cos(2.0 * math.pi * x))
+    kappa -= b * (1.0 - np.cos(4.0 * math.pi * x))
+    return float(np.abs(kappa).max())
+
+
+def _bisect(function: Callable[[float], float], low: float, high: float) -> float:
+    """The root of ``function`` in [low, high], where it changes sign (60 halvings)."""
+    sign_low = function(low) > 0.0
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        if (function(middle) > 0.0) == sign_low:
+            low = middle
+        else:
+            high = middle
+    return 0.5 * (low + high)
+
+
+def _shape_peak_acceleration(b: float) -> float:
+    """Peak v^2 kappa of the turn that spans the spacing, in units of v^2 / spacing (1)."""
+    return _shape_peak(b) * _shape_offset(b)
+
+
+@lru_cache(maxsize=1)
+def _shape_branch() -> tuple[float, float]:
+    """
+    (b_peak, b_end): b_peak maximises the peak acceleration; at b_end the offset reaches 0.
+
+    On (b_peak, b_end) the peak acceleration falls monotonically to 0 as the turn lengthens.
+    """
+    b_end = _bisect(_shape_offset, 0.0, 2.0 * math.pi)
+    grid = np.linspace(0.0, b_end, 401)
+    peaks = [_shape_peak_acceleration(float(b)) for b in grid]
+    return float(grid[int(np.argmax(peaks))]), b_end
+
+
+def smooth_turnaround(spacing: float, speed: float, max_acceleration: float) -> SmoothTurn:
+    """
+    The gentlest-needed smooth turnaround to the next raster line, ``spacing`` (m) to its left.
+
+    A turn of shape b spans the spacing d when L = d / offset(b) (offset of the unit turn); its
+    peak acceleration is then v^2 peak(b) offset(b) / d (m/s^2). That peaks at b_peak (0.73) and
+    falls to 0 towards b_end (4.32, where the turn grows without bound), so b is the root on
+    [b_peak, b_end) that puts the peak at ``max_acceleration``: the longest turn, hence the one
+    with the least high-frequency content, that the bound allows (at a bound above every turn's
+    peak: b_peak, the shortest on that branch). At 400 um/s and 1 um spacing: 0.32 m/s^2 gives
+    b = 2.39, L = 5.53 um, 13.8 ms (an arc: 3.9 ms).
+    """
+    target = max_acceleration * spacing / speed**2
+    b_peak, b_end = _shape_branch()
+    if target >= _shape_peak_acceleration(b_peak):
+        away = b_peak
+    else:
+        away = _bisect(lambda b: _shape_peak_acceleration(b) - target, b_peak, b_end)
+    return SmoothTurn(spacing / _shape_offset(away), away, speed)
+
+
+@lru_cache(maxsize=16)
+def _fitted_turn(turn: SmoothTurn) -> tuple[Segment, ...]:
+    """The turn as biarcs within DEFAULT_TOLERANCE in its own frame, labelled "turnaround"."""
+    knots = np.linspace(0.0, turn.length, _TURN_PIECES + 1)
+    _, first, second, _ = _fit(turn.curve(), knots, DEFAULT_TOLERANCE, None, "raster turnaround")
+    durations = (first.length / turn.speed, second.length / turn.speed)
+    return tuple(_segments(first, second, durations, "turnaround"))
+
+
+def _placed(
+    segments: tuple[Segment, ...], origin: FloatArray, heading: float, left: bool
+) -> list[Segment]:
+    """Segments of a left turn's own frame, mirrored if not ``left``, turned by heading, moved."""
+    mirror = 1.0 if left else -1.0
+    cos, sin = math.cos(heading), math.sin(heading)
+
+    def place(point: Point) -> Point:
+        x, y = point[0], mirror * point[1]
+        return (float(origin[0] + cos * x - sin * y), float(origin[1] + sin * x + cos * y))
+
+    placed: list[Segment] = []
+    for segment in segments:
+        if isinstance(segment, LineSegment):
+            placed.append(replace(segment, start=place(segment.start), end=place(segment.end)))
+        else:
+            placed.append(
+                replace(
+                    segment,
+                    center=place(segment.center),
+                    start_angle=mirror * segment.start_angle + heading,
+                    sweep=mirror * segment.sweep,
+                )
+            )
+    return placed
 
 
 # --- the scans --------------------------------------------------------------------------------

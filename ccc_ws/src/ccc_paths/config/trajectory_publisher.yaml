@@ -24,7 +24,8 @@ trajectory_publisher:
     raster_line_spacing: 1.0e-6         # m
     raster_speed: 2.0e-5                # m/s, on lines and turnarounds
     raster_angle: 0.0                   # rad, fast axis from +x
-    raster_max_acceleration: 1.0e-3     # m/s^2, turnarounds' v^2 / R
+    raster_max_acceleration: 1.0e-3     # m/s^2, turnarounds' v^2 / R (smooth: their peak)
+    raster_turnaround: arc              # arc | smooth (continuous curvature)
     raster_overscan: 1.0e-6             # m, unscored straight run past both line ends
     raster_lead_length: 2.0e-6          # m, lead-in/-out at scan speed
     spiral_outer_radius: 1.0e-5         # m

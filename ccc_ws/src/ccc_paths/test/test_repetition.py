@@ -36,10 +36,12 @@ def test_trials_are_whole_samples_and_bit_identical() -> None:
         rows = slice(first + j * samples, first + (j + 1) * samples)
         assert np.array_equal(ref.velocity[rows], trial0)
         assert np.array_equal(ref.position[rows], ref.position[first: first + samples])
-    # every trial starts and ends where the body starts, at rest
+    # every trial starts and ends where the body starts, at rest: 50 ms before the body (longer
+    # than the learning's 40 ms taper) and 50 ms after the return
     start = single.segments[1].start_point
     assert np.allclose(ref.position[first], start) and np.allclose(ref.position[-1], start)
-    assert np.all(ref.velocity[first + samples - 100: first + samples] == 0.0)
+    assert np.all(ref.velocity[first + samples - 50: first + samples] == 0.0)
+    assert np.all(ref.velocity[first: first + 50] == 0.0)
 
 
 def test_too_many_repetitions_are_refused_with_the_numbers() -> None:
@@ -78,3 +80,18 @@ def test_a_capped_feed_is_said_in_one_line_with_its_ratio(tmp_path) -> None:
     assert note is not None and "by max_jerk 0.01 m/s^3" in note  # cbrt(j R^2) = 11.7 um/s
     values["max_jerk"] = 10.0
     assert feed_cap_note(source_from_parameters(values)) is None
+
+
+@pytest.mark.parametrize("turnaround", ["arc", "smooth"])
+def test_a_scans_lead_in_is_run_by_every_trial(turnaround: str) -> None:
+    """Only the approach from rest is run once: each trial leaves rest along its own lead-in."""
+    from ccc_paths.scan import build_scan, RasterParams
+
+    single = build_scan("raster", RasterParams(lines=3, turnaround=turnaround))
+    path, plan = repeat_path(single, 3, RATE)
+    assert plan.trial_start == single.segments[0].duration  # the 2 s approach alone
+    lead_in = single.segments[1]
+    assert lead_in.label == "approach"
+    trial = path.segments[1: 1 + (len(path.segments) - 1) // 3]
+    assert trial[0].label == "settle" and trial[1] == lead_in
+    assert path.segments.count(lead_in) == 3

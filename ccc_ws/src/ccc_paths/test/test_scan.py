@@ -22,12 +22,15 @@ from ccc_paths.path import ArcSegment, ContourPath, LineSegment, SCORED_LABELS
 from ccc_paths.presets import build_path, PATH_PRESETS, PresetParams, PRESETS
 from ccc_paths.scan import (
     _extent,
+    _fitted_turn,
     _raster_scan,
     build_scan,
+    DEFAULT_TOLERANCE,
     LissajousParams,
     RasterParams,
     scan_params_from_dict,
     SCANS,
+    smooth_turnaround,
     SpiralParams,
 )
 
@@ -193,6 +196,75 @@ def test_the_omega_turnaround_stays_within_its_computed_bulge() -> None:
     assert np.max(points[turning, 0]) <= right + 1e-15
 
 
+FAST_RASTER = RasterParams(  # 20 lines/s on 20 um lines, 1 um apart (the raster)
+    lines=5, speed=400e-6, max_acceleration=0.32, turnaround="smooth"
+)
+
+
+@pytest.mark.parametrize("max_acceleration", [0.1, 0.2, 0.32])
+def test_a_smooth_turnaround_spans_the_spacing_and_peaks_at_the_bound(
+    max_acceleration: float,
+) -> None:
+    turn = smooth_turnaround(1e-6, 400e-6, max_acceleration)
+    np.testing.assert_allclose(turn.end_point(), [0.0, 1e-6], atol=1e-18)
+    assert turn.peak_acceleration == pytest.approx(max_acceleration, rel=1e-9)
+    assert float(turn.heading(turn.length)) == pytest.approx(math.pi, abs=1e-15)
+    # gentler bounds give longer turns: 13.8 ms at 0.32 m/s^2 (an arc's semicircle: 3.9 ms)
+    assert turn.length / 400e-6 > {0.1: 0.05, 0.2: 0.025, 0.32: 0.0135}[max_acceleration]
+
+
+def test_a_loose_bound_gives_the_shortest_smooth_turn_below_it() -> None:
+    loose, looser = smooth_turnaround(1e-6, 400e-6, 1.0), smooth_turnaround(1e-6, 400e-6, 10.0)
+    assert loose == looser and loose.peak_acceleration < 1.0
+    assert loose.length < smooth_turnaround(1e-6, 400e-6, 0.4).length
+
+
+def test_the_fitted_smooth_turn_is_within_the_tolerance_of_its_curve() -> None:
+    turn = smooth_turnaround(1e-6, 400e-6, 0.32)
+    path = ContourPath(list(_fitted_turn(turn)), 0.0)
+    s = np.linspace(0.0, turn.length, 20001)
+    points, _ = turn.curve()(s)
+    distance = np.array([path.distance(point) for point in points[::20]])
+    assert distance.max() <= DEFAULT_TOLERANCE
+    assert path.duration == pytest.approx(turn.length / turn.speed, rel=1e-6)
+
+
+def test_smooth_turnarounds_raise_the_acceleration_from_zero_instead_of_stepping_it() -> None:
+    arcs = build_scan(
+        "raster", dataclasses.replace(FAST_RASTER, turnaround="arc", max_acceleration=10.0)
+    )
+    smooth = build_scan("raster", FAST_RASTER)
+    lines = [  # the same scored lines
+        [(s.start, s.end) for s in path.segments if s.label == "scan"] for path in (arcs, smooth)
+    ]
+    assert lines[0] == lines[1]
+    # the first arc after the overscan line: the acceleration steps to its peak, or starts at ~0
+    for path, first_step in ((arcs, (0.32, 0.32)), (smooth, (0.0, 1e-4))):
+        sample = path.sample(scan_times(path, 400001))
+        leads = path.label_at(sample.t) == "approach"  # the smooth raster's speed up from rest
+        speed = np.hypot(*sample.velocity.T)
+        assert np.max(np.abs(speed[~leads] / 400e-6 - 1.0)) < 1e-12
+        acceleration = np.hypot(*sample.acceleration.T)
+        assert np.max(acceleration) == pytest.approx(0.32, rel=0.01)
+        entering = [
+            after for before, after in zip(path.segments, path.segments[1:])
+            if before.label == "turnaround" and isinstance(before, LineSegment)
+            and isinstance(after, ArcSegment)
+        ]
+        assert len(entering) == 4
+        steps = [400e-6**2 / arc.radius for arc in entering]
+        assert first_step[0] * (1 - 1e-9) <= min(steps) <= max(steps) <= first_step[1] * (1 + 1e-9)
+        gap, kink = largest_gap_and_kink(path)
+        assert gap < 1e-12 and kink < 1e-9
+    # the biarcs are a staircase of the smooth curvature: stairs of under 15 % of the peak, each
+    # 0.2 ms long (arcs: one stair of 100 %)
+    turn = [s for s in smooth.segments if isinstance(s, ArcSegment)][: len(_fitted_turn(
+        smooth_turnaround(1e-6, 400e-6, 0.32)))]
+    curvature = [math.copysign(1.0 / s.radius, s.sweep) for s in turn]
+    assert np.max(np.abs(np.diff(curvature))) * 400e-6**2 < 0.15 * 0.32
+    assert max(s.duration for s in turn) < 0.4e-3
+
+
 @pytest.mark.parametrize(
     "params",
     [
@@ -200,6 +272,7 @@ def test_the_omega_turnaround_stays_within_its_computed_bulge() -> None:
         RasterParams(lines=2),
         RasterParams(lines=6, line_spacing=0.3e-6, angle=2.5, overscan=0.0),
         RasterParams(lines=7, line_spacing=0.2e-6, angle=-0.7, lead_length=0.0),
+        dataclasses.replace(FAST_RASTER, lines=6, angle=0.4),
     ],
 )
 def test_the_range_check_sees_the_whole_raster_from_its_ends(params: RasterParams) -> None:
