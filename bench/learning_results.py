@@ -24,6 +24,7 @@ import numpy as np
 
 from ccc_bringup.demo import controller_file_values, run_all_composed, RunSettings
 from ccc_common.config import config_file
+from ccc_paths.scan import SCANS
 from ccc_tools.report import load_run
 
 DESIGNED = config_file("ccc_commission", "designed_controller.yaml")
@@ -33,12 +34,19 @@ CIRCLE_50 = {"diameter": 8e-7, "frequency": 50.0}
 #: corner, which no feed-forward band-limited below the resonance can follow
 SMOOTH_50 = {**CIRCLE_50, "profile": "smooth"}
 SMOOTH_100 = {"diameter": 8e-7, "frequency": 100.0, "profile": "smooth"}
+#: a 20 x 20 um raster at 20 lines/s (21 lines, 1 um apart, 400 um/s) with smooth turnarounds
+#: peaking at 0.32 m/s^2 (a semicircle's v^2 / R) and S-curve lead-ins; 3 um overscan
+RASTER_20 = {
+    "raster_speed": 400e-6, "raster_turnaround": "smooth",
+    "raster_max_acceleration": 0.32, "raster_overscan": 3e-6,
+}
 OFF_MODEL = {  # the learning model 20 % / 10 % off the stage: the controller's plant_* moved
     f"plant_{name}_{axis}": value
     for axis in "xy"
     for name, value in (("gain", 6e-6 * 1.2), ("resonance", 400.0 * 1.1))
 }
-#: name -> (trajectory publisher values, controller values, trials)
+#: name -> (trajectory publisher values, controller values, trials); the path is line_circle
+#: unless the name starts with one of SCANS
 CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
     "10 Hz, ILC 0.5": (CIRCLE_10, {"ilc_enabled": True, "ilc_gain": 0.5}, 10),
     "10 Hz, model inverse": (CIRCLE_10, {"model_inverse_feedforward": True}, 2),
@@ -72,6 +80,15 @@ CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
         SMOOTH_100,
         {"ilc_enabled": True, "ilc_gain": 0.25, "ilc_contour_gain": 0.25,
          "model_inverse_feedforward": True, "ilc_q_cutoff": 250.0},
+        10,
+    ),
+    "raster 20 lines/s smooth, ILC 0.5 + model inverse": (
+        RASTER_20, {"ilc_enabled": True, "ilc_gain": 0.5, "model_inverse_feedforward": True}, 10
+    ),
+    "raster 20 lines/s smooth, CCILC 0.25 + 0.25 + model inverse": (
+        RASTER_20,
+        {"ilc_enabled": True, "ilc_gain": 0.25, "ilc_contour_gain": 0.25,
+         "model_inverse_feedforward": True},
         10,
     ),
     "50 Hz, CCILC 0.25 + 0.25 + model inverse": (
@@ -141,8 +158,8 @@ def main(argv: list[str] | None = None) -> int:
                 "stage_driver": {"dac_noise_shaping": True},
             }
             settings = RunSettings(1000.0, seed, args.stage_model, values)
-            (bag,) = run_all_composed(args.out / "bags", settings, ("line_circle",),
-                                      ("pi+ccc",), False)
+            preset = next((scan for scan in SCANS if name.startswith(scan)), "line_circle")
+            (bag,) = run_all_composed(args.out / "bags", settings, (preset,), ("pi+ccc",), False)
             per_seed.append([(t.contour_max * 1e9, t.contour_rms * 1e9)
                              for t in load_run(bag).trials])
             shutil.rmtree(bag)
