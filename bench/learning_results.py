@@ -40,13 +40,10 @@ RASTER_20 = {
     "raster_speed": 400e-6, "raster_turnaround": "smooth",
     "raster_max_acceleration": 0.32, "raster_overscan": 3e-6,
 }
-OFF_MODEL = {  # the learning model 20 % / 10 % off the stage: the controller's plant_* moved
-    f"plant_{name}_{axis}": value
-    for axis in "xy"
-    for name, value in (("gain", 6e-6 * 1.2), ("resonance", 400.0 * 1.1))
-}
 #: name -> (trajectory publisher values, controller values, trials); the path is line_circle
-#: unless the name starts with one of SCANS
+#: unless the name starts with one of SCANS. A learning model off the stage runs offline only
+#: (`learning_study.py --model-error`): through the nodes the controller's stability check reads
+#: the same plant_* and refuses the designed gains on a model 10 % off.
 CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
     "10 Hz, ILC 0.5": (CIRCLE_10, {"ilc_enabled": True, "ilc_gain": 0.5}, 10),
     "10 Hz, model inverse": (CIRCLE_10, {"model_inverse_feedforward": True}, 2),
@@ -56,9 +53,6 @@ CONFIGURATIONS: dict[str, tuple[dict[str, Any], dict[str, Any], int]] = {
     ),
     "10 Hz, CCILC 0.25 + 0.25": (
         CIRCLE_10, {"ilc_enabled": True, "ilc_gain": 0.25, "ilc_contour_gain": 0.25}, 10
-    ),
-    "10 Hz, ILC 0.5, model 20 %/10 % off": (
-        CIRCLE_10, {"ilc_enabled": True, "ilc_gain": 0.5, **OFF_MODEL}, 10
     ),
     "50 Hz smooth, model inverse": (SMOOTH_50, {"model_inverse_feedforward": True}, 2),
     "50 Hz smooth, ILC 0.5 + model inverse": (

@@ -56,7 +56,7 @@ class Progress:
 
         from ccc_common.qos import STREAM
 
-        rclpy.init()
+        rclpy.init(args=[])  # the demo's own command line is not for rcl
         self._rclpy = rclpy
         self.node = Node("ccc_experiment_progress")
         self.stamp_s = -1.0
@@ -238,15 +238,34 @@ def run_all_composed(
     controllers: Sequence[str],
     verbose: bool,
 ) -> list[Path]:
-    """Each run's recorder, publisher, controller and driver composed in this process."""
+    """
+    Each run's recorder, publisher, controller and driver composed in this process.
+
+    In real time the process takes the stage driver's real-time policy (``--set
+    stage_driver:realtime_priority:=80`` ...) before rclpy starts, as ``ccc_container`` does; it
+    holds for every run of the invocation.
+    """
     import rclpy
     from rclpy.logging import LoggingSeverity, set_logger_level
 
-    from ccc_bringup.container import compose
-    from ccc_common.node_main import spin_nodes
+    from ccc_bringup.container import compose, policy_source
+    from ccc_common import realtime
+    from ccc_common.node_main import report_policy, spin_nodes, start_policy
 
     bags = []
-    rclpy.init()
+    planned = list(runs(presets, controllers, settings.node_values.get("trajectory_publisher")))
+    policy: Optional[list[Any]] = None
+    if settings.realtime and planned:
+        preset, controller, duration, _ = planned[0]
+        source = policy_source(
+            SUITE, False, run_overrides(preset, controller, settings, duration, 2), ""
+        )
+        if source is not None:
+            try:
+                policy = [start_policy(*source), source[1]]
+            except ValueError as error:  # a value the real-time table refuses
+                raise RuntimeError(f"{source[1]}: {error}") from None
+    rclpy.init(args=[])  # the demo's own command line is not for rcl
     if not verbose:  # as with --processes, the nodes' output only on request; warnings always
         for logger in ("bag_recorder", *(spec.executable for spec in SUITE)):
             set_logger_level(logger, LoggingSeverity.WARN)
@@ -254,9 +273,7 @@ def run_all_composed(
         # second run's stage_driver gets "Publisher already registered" (harmless: same name)
         set_logger_level("rcl.logging_rosout", LoggingSeverity.ERROR)
     try:
-        for preset, controller, duration, name in runs(
-            presets, controllers, settings.node_values.get("trajectory_publisher")
-        ):
+        for preset, controller, duration, name in planned:
             bag = fresh_bag(out, name)
             started = time.monotonic()
             overrides = run_overrides(preset, controller, settings, duration, subscribers=2)
@@ -264,6 +281,10 @@ def run_all_composed(
                 lockstep=not settings.realtime, overrides=overrides, record=str(bag)
             )
             driver = nodes[-1]
+            fifo = False
+            if policy is not None:
+                outcome = policy[0] = report_policy(nodes, policy[0], policy[1])
+                fifo = outcome.fifo
             reported = [0]
             last_shown = [0.0]
 
@@ -278,7 +299,13 @@ def run_all_composed(
                 return driver.finished
 
             try:
-                spin_nodes(nodes, bus, until=finished)
+                spin_nodes(
+                    nodes,
+                    bus,
+                    until=finished,
+                    spin_window_ns=realtime.spin_window_ns(fifo),
+                    collector=realtime.PROCESS_COLLECTOR,
+                )
                 # the last /diagnostics and /clock come through DDS: take them too
                 settle = time.monotonic() + 0.2
                 spin_nodes(nodes, bus, until=lambda: time.monotonic() > settle)
@@ -289,6 +316,9 @@ def run_all_composed(
             bags.append(bag)
     finally:
         rclpy.try_shutdown()
+        if realtime.PROCESS_COLLECTOR is not None:
+            realtime.PROCESS_COLLECTOR.deactivate()
+            realtime.PROCESS_COLLECTOR = None
     return bags
 
 

@@ -217,14 +217,17 @@ def test_every_transition_on_each_backend_and_mode(backend, mode):
             np.testing.assert_array_equal(h.written[-1], [0.0, 0.0])
 
 
-@pytest.mark.parametrize("backend", ["sim", "nidaqmx"])
-def test_in_real_time_a_command_drives_the_stage_one_period_after_its_sample(backend):
+@pytest.mark.parametrize("backend, periods_late", [("sim", 0), ("nidaqmx", 1)])
+def test_in_real_time_an_answer_drives_the_stage_from_its_period_on_the_sim_the_next_on_a_card(
+    backend, periods_late
+):
     """
-    The answer to sample k drives the stage from sample k + 1 on, on the card as in the sim.
+    The sim (a software-timed output) takes the answer to sample k for period k, as lockstep.
 
-    Commands rise 10 mV per sample (below the slew limit), so each is recognisable. The card
-    outputs a write at its next sample clock edge: the driver writes the latest command before
-    it waits for the edge, else the card would apply it one period later than the sim backend.
+    A card outputs a write at its next sample clock edge, so there the answer to sample k drives
+    the stage from sample k + 1 on: the driver writes it before it waits for that edge (after
+    the wait it would go out one period later still). Commands rise 10 mV per sample (below the
+    slew limit), so each is recognisable.
     """
     from rclpy.lifecycle import TransitionCallbackReturn as Result
 
@@ -235,8 +238,10 @@ def test_in_real_time_a_command_drives_the_stage_one_period_after_its_sample(bac
         for k in range(40):
             h.tick((0.01 * (k + 1), 0.02 * (k + 1)))
             driving.append(h.driving())
-        # after tick k the stage is driven by the answer to sample k - 1 (nothing at tick 0)
-        expected = [[0.0, 0.0]] + [[0.01 * k, 0.02 * k] for k in range(1, 40)]
+        # after tick k (sample k taken and answered) the stage is driven over the coming period
+        # by the answer to sample k - periods_late (nothing before the first)
+        answered = [k + 1 - periods_late for k in range(40)]
+        expected = [[0.01 * n, 0.02 * n] for n in answered]
         np.testing.assert_allclose(driving, expected, atol=1e-12)
         assert h.driver.counts["late_commands"] == 0
 

@@ -101,7 +101,7 @@ def run_nodes(
             starting[0] = False
         fifo = bool(outcome and outcome.fifo)
         if outcome is not None and nodes:
-            outcome = _report_policy(nodes, outcome, policy_from[1])  # type: ignore[index]
+            outcome = report_policy(nodes, outcome, policy_from[1])  # type: ignore[index]
             fifo = outcome.fifo
         spin_nodes(
             nodes,
@@ -191,7 +191,7 @@ def start_policy(argv: Sequence[str], node_name: str) -> realtime.PolicyOutcome:
     return outcome
 
 
-def _report_policy(
+def report_policy(
     nodes: Sequence[Node], outcome: realtime.PolicyOutcome, owner: str
 ) -> realtime.PolicyOutcome:
     """

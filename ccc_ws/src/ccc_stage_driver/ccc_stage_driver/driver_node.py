@@ -205,6 +205,8 @@ class StageDriver(LifecycleNode):
         self._published_at: dict[int, float] = {}  # k -> monotonic wall time the sample went out
         self.latencies = deque(maxlen=5000)  # round trips sample -> command (s), the newest
         self.answered_k = -1
+        # software-timed real time: the sample whose answer was written when it arrived
+        self._applied_on_arrival_k = -2  # the first tick writes
         self.counts = {
             "samples": 0,
             "late_commands": 0,
@@ -681,6 +683,24 @@ class StageDriver(LifecycleNode):
         if self.mode == "lockstep" and k == self.k and not self.finished and self.backend:
             self._ramping_alone = False
             self._lockstep_advance(now_s)
+        elif self._applies_on_arrival() and k == self.k and not self.finished:
+            # the answer in its own period drives the stage over that period, as in lockstep:
+            # the simulated stage advances lazily, at the next tick, with what was written by then
+            self._write_output()
+            self._applied_on_arrival_k = k
+
+    def _applies_on_arrival(self) -> bool:
+        """
+        Real time on a software-timed backend (the simulated stage): answers written on arrival.
+
+        Written at the next tick instead, the answer to sample k would drive period k + 1: a loop
+        delay of two periods where lockstep, the controller's model and its design have one
+        (10 Hz circle, ILC 0.5, trial 0: 14.2 nm against 6.2 in lockstep, measured).
+        """
+        backend = self.backend
+        return self.mode == "realtime" and self.active and not (
+            backend is None or backend.hardware_timed
+        )
 
     def _lockstep_advance(self, now_s: float) -> None:
         """Lockstep: write the guarded output for sample k, then take sample k + 1."""
@@ -801,13 +821,16 @@ class StageDriver(LifecycleNode):
         if self.backend is not None and self.backend.hardware_timed:
             # the card outputs a write at its next sample clock edge: the latest command goes
             # out before the wait for this tick's edge, so it drives the stage from this sample
-            # on (one period of delay, as over the sim backend); written after the wait it would
-            # go out one edge later, two periods after the sample it answers
+            # on (one period later than over the sim backend, which takes answers on arrival);
+            # written after the wait it would go out one edge later still
             self._write_output()
             self._sample_and_publish(stamp_ns)
         else:
             self._sample_and_publish(stamp_ns)
-            self._write_output()
+            if self._applied_on_arrival_k != self.k - 1:
+                # the previous sample's answer did not come in its period: the guard's update
+                # (hold, stale, ramp to safe) happens at the tick
+                self._write_output()
         if self._diagnostics_due:
             self._publish_diagnostics()
 
