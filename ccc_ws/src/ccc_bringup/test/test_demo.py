@@ -38,8 +38,9 @@ def test_a_recorded_run_through_the_nodes_reports_the_offline_figures(tmp_path):
 @pytest.mark.ros
 def test_a_real_time_demo_takes_the_drivers_policy_and_keeps_its_own_arguments_from_rcl(tmp_path):
     """
-    ``--set stage_driver:realtime_priority:=10`` holds for the composed process, as in
-    ``ccc_container`` (it was accepted and ignored); and rcl no longer reads the demo's own
+    ``--set stage_driver:realtime_priority:=10`` holds for the composed real-time process.
+
+    As in ``ccc_container`` (it was accepted and ignored). And rcl no longer reads the demo's own
     command line (each ``--set a:b:=c`` was a deprecated remap rule to it, one WARN each).
     """
     import resource
