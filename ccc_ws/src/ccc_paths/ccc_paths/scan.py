@@ -6,10 +6,10 @@ Every scan is, in order: ``approach`` (smooth line from the rest point, starts a
 ``approach`` (the lead-in: a straight line of ``lead_length`` tangent to the scan's start, run at
 the scan's start speed), the scan (``scan`` segments, scored; the raster's turnarounds are
 ``turnaround``, not scored) and ``approach`` (the lead-out, tangent at the scan's end, at its end
-speed). With the existing profiles a segment cannot start at rest and end at speed, so the lead-in
-takes the one velocity step (0 -> v) and the flexure's ring-down (time constant 1 / (zeta omega_n)
-= 13 ms at 400 Hz, zeta 0.03) happens there, ``lead_length / v`` before the first scored sample;
-the lead-out keeps the final stop off the scored part too.
+speed). The lead-in takes the one velocity step (0 -> v; a smooth raster's lead-in rises along an
+S-curve instead) and the flexure's ring-down (time constant 1 / (zeta omega_n) = 13 ms at 400 Hz,
+zeta 0.03) happens there, ``lead_length / v`` before the first scored sample; the lead-out keeps
+the final stop off the scored part too.
 
 raster:    ``lines`` scan lines of ``line_length`` at ``speed``, ``line_spacing`` apart, centred at
            ``center``, fast axis at ``angle``; serpentine, the slow axis is the fast axis turned
@@ -18,10 +18,11 @@ raster:    ``lines`` scan lines of ``line_length`` at ``speed``, ``line_spacing`
            2 v^2 / d <= max_acceleration, else an "omega" of three tangent arcs of radius
            R = v^2 / max_acceleration (away by beta, back by pi + 2 beta, away by beta, with
            cos beta = (d + 2 R) / (4 R)), so v^2 / R never exceeds max_acceleration
-           (``turnaround="arc"``). ``turnaround="smooth"``: the same away-back-away pattern with
-           the curvature of each turn a raised cosine (continuous curvature, so the acceleration
-           rises from 0 instead of stepping to v^2 / R), fitted with biarcs; see
-           :func:`smooth_turnaround`. Each line
+           (``turnaround="arc"``). ``turnaround="smooth"``: one turn of continuous curvature
+           (two raised-cosine harmonics; it turns away first, as the omega, when the bound asks
+           for a longer turn), so the acceleration rises from 0 instead of stepping to v^2 / R,
+           fitted with biarcs (:func:`smooth_turnaround`); the lead-in and lead-out then are
+           S-curves from and to rest (:func:`_with_leads`). Each line
            runs ``overscan`` further straight at both ends (labelled "turnaround"): the tracking
            lag (~43 ms with the shipped PI gains) cuts the curve at each turn, and the overscan
            lets that transient settle before the scored part, as an SPM overscans its lines.
@@ -136,7 +137,8 @@ class RasterParams:
     max_acceleration, see :func:`smooth_turnaround`);
     overscan: each line runs this much further straight at both ends, unscored, so the tracking
     transient of the turn settles before the scored part (m, 0: none);
-    lead_length: lead-in and lead-out lines at the scan speed (m, 0: none); center: pattern centre
+    lead_length: lead-in and lead-out lines at the scan speed (smooth: S-curves from and to rest)
+    (m, 0: none); center: pattern centre
     (m); rest: where the approach starts (m); approach_duration (s); sensor_range: 0..sensor_range
     per axis (m), every path point must lie in it.
     """
