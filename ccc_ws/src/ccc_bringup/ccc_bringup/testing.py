@@ -136,17 +136,17 @@ class GraphClient:
                 client = self._clients[key] = self.node.create_client(srv_type, service)
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f"service {service} not available after {timeout} s")
-        start = time.monotonic()
-        future = client.call_async(request)
-        sent = start
-        while not future.done():
+        start = sent = time.monotonic()
+        futures = [client.call_async(request)]
+        while not any(future.done() for future in futures):
             now = time.monotonic()
             if now > start + timeout:
                 raise TimeoutError(f"no answer from {service} in {timeout} s")
             if resend_after is not None and now > sent + resend_after:
-                future, sent = client.call_async(request), now
+                futures.append(client.call_async(request))  # the first answer that comes wins
+                sent = now
             time.sleep(0.01)
-        return future.result()
+        return next(future for future in futures if future.done()).result()
 
     def call_idempotent(self, srv_type: Any, service: str, request: Any) -> Any:
         """:meth:`call` for a request that may safely be sent twice (a parameter set, a query)."""
