@@ -283,23 +283,32 @@ def test_kp_x_set_takes_effect_at_the_next_sample_bumplessly(cli, graph):
     errors = graph.collect(Vector3Stamped, "/ccc/tracking_error", RECORD)
     configs = graph.collect(String, "/ccc/controller_config", LATCHED)
     cli.run("ros2 daemon start")  # up before the nodes: it knows them as soon as they are there
-    launch = cli.start(readme(f"{LAUNCH} lockstep:=true"))
-    cli.wait_for_nodes(SUITE_NODES)
-    # lockstep starts once the suite's subscribers matched; this test's may take a discovery
-    # period (3 s) more, and the set must come after they see the run
-    wait_until(lambda: commands and errors, 120.0, "this test's subscriptions to match")
-    output = cli.run(readme("ros2 param set /ccc_controller kp_x 5000.0"))
-    assert "Set parameter successful" in output, output
-    assert parameter_value(cli.run("ros2 param get /ccc_controller kp_x")) == 5000.0
-    new = [json.loads(c.data) for c in configs if json.loads(c.data)["kp_x"] == 5000.0]
-    assert new, "no /ccc/controller_config with kp_x 5000.0"
-    k0 = round(new[0]["stamp_ns"] * RATE / 1e9)
-    until_k = k0 + 200  # the x error moves within a few samples (298 of 9000 steps it does not)
+    offline = experiment.run("line_circle", "pi+ccc", RATE, seed=0)
+    for attempt in range(3):
+        launch = cli.start(readme(f"{LAUNCH} lockstep:=true"))
+        cli.wait_for_nodes(SUITE_NODES)
+        # lockstep starts once the suite's subscribers matched; this test's may take a discovery
+        # period (3 s) more, and the set must come after they see the run
+        wait_until(lambda: commands and errors, 120.0, "this test's subscriptions to match")
+        output = cli.run(readme("ros2 param set /ccc_controller kp_x 5000.0"))
+        assert "Set parameter successful" in output, output
+        assert parameter_value(cli.run("ros2 param get /ccc_controller kp_x")) == 5000.0
+        new = [json.loads(c.data) for c in configs if json.loads(c.data)["kp_x"] == 5000.0]
+        assert new, "no /ccc/controller_config with kp_x 5000.0"
+        k0 = round(new[0]["stamp_ns"] * RATE / 1e9)
+        until_k = k0 + 200  # the x error moves within a few samples (298 of 9000 do not)
+        if until_k < len(offline.command):
+            break
+        # the lockstep run (9 s of stage time in about 3 s) was nearly over before this test's
+        # subscriptions matched: nothing after the set to compare; run it again
+        assert launch.interrupt() == 0, launch.text()
+        for collected in (commands, errors, configs):
+            collected.clear()
+    else:
+        raise AssertionError(f"3 launches ended before the set could act (last at sample {k0})")
     wait_until(lambda: round(stamp_ns(commands[-1]) * RATE / 1e9) > until_k, 120.0, "samples")
     assert launch.interrupt() == 0, launch.text()
     tuned, tuned_errors = by_sample(list(commands)), by_sample(list(errors))
-
-    offline = experiment.run("line_circle", "pi+ccc", RATE, seed=0)
     span = range(min(tuned), until_k)
     assert k0 - 100 in span, f"commands seen from sample {span.start} only, the set at {k0}"
     ks = [k for k in span if k in tuned]
