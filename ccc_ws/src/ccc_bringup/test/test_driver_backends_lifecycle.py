@@ -96,10 +96,9 @@ class Harness:
 
 
 @contextmanager
-def managed_driver(backend: str, mode: str, **parameters: Any) -> Iterator[Harness]:
+def driver_context(backend: str, **parameters: Any) -> Iterator[tuple[dict, Any, Any]]:
+    """(the driver's overrides, the fake NI server's servicer or None, a fresh rclpy context)."""
     import rclpy
-
-    from ccc_bringup.container import compose
 
     servicer = server = None
     overrides = {
@@ -119,23 +118,35 @@ def managed_driver(backend: str, mode: str, **parameters: Any) -> Iterator[Harne
     env = private_ros_env()
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
-    driver = None
     try:
-        nodes, _ = compose(
-            specs=DRIVER,
-            lockstep=mode == "lockstep",
-            overrides={"stage_driver": overrides},
-            intra_process=False,
-            context=context,
-        )
-        driver = nodes[0]
-        yield Harness(driver, servicer)
+        yield overrides, servicer, context
     finally:
-        if driver is not None:
-            driver.destroy_node()
         if server is not None:
             server.stop(None)
         rclpy.try_shutdown(context=context)
+
+
+def compose_driver(overrides: dict, mode: str, context: Any) -> Any:
+    from ccc_bringup.container import compose
+
+    nodes, _ = compose(
+        specs=DRIVER,
+        lockstep=mode == "lockstep",
+        overrides={"stage_driver": overrides},
+        intra_process=False,
+        context=context,
+    )
+    return nodes[0]
+
+
+@contextmanager
+def managed_driver(backend: str, mode: str, **parameters: Any) -> Iterator[Harness]:
+    with driver_context(backend, **parameters) as (overrides, servicer, context):
+        driver = compose_driver(overrides, mode, context)
+        try:
+            yield Harness(driver, servicer)
+        finally:
+            driver.destroy_node()
 
 
 def run_to(h: Harness, command: tuple[float, float], ticks: int) -> np.ndarray:
@@ -349,6 +360,40 @@ def test_an_error_in_a_transition_ends_safe_and_released(backend):
         if h.servicer is not None:
             assert h.servicer.open_tasks() == []
             assert h.servicer.ao_writes[-1].values == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("backend", ["sim", "nidaqmx"])
+@pytest.mark.parametrize("interrupted_in", ["on_activate", "_build_shaper"])
+def test_ctrl_c_in_the_drivers_start_up_leaves_the_device_safe_and_released(
+    backend, interrupted_in, monkeypatch
+):
+    """
+    SIGINT while the driver starts (run_nodes raises KeyboardInterrupt there) after configure.
+
+    The container never gets the half-made node to destroy, so the node itself must release what
+    it opened: found by Ctrl-C 1 ms after "configured" (#19), where the device was left open.
+    """
+    from ccc_stage_driver.driver_node import StageDriver
+    from ccc_stage_driver.sim_backend import SimBackend
+
+    def ctrl_c(*_args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(StageDriver, interrupted_in, ctrl_c)
+    closed = []
+    close = SimBackend.close
+    monkeypatch.setattr(
+        SimBackend, "close", lambda self, safe: closed.append(np.array(safe)) or close(self, safe)
+    )
+    with driver_context(backend, initial_state="active") as (overrides, servicer, context):
+        with pytest.raises(KeyboardInterrupt):
+            compose_driver(overrides, "realtime", context)
+        if servicer is None:
+            assert len(closed) == 1
+            np.testing.assert_array_equal(closed[0], [0.0, 0.0])
+        else:
+            assert servicer.open_tasks() == []
+            assert servicer.ao_writes[-1].values == (0.0, 0.0)
 
 
 def test_an_emergency_stop_is_on_diagnostics_at_once():

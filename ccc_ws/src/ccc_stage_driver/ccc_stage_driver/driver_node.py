@@ -256,7 +256,15 @@ class StageDriver(LifecycleNode):
         self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_one_commander, clock=self._wall)
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self._go_to_initial_state(declared["initial_state"])
+        try:
+            self._go_to_initial_state(declared["initial_state"])
+        except BaseException:
+            # Ctrl-C during start-up, or a backend that cannot start: the caller never gets this
+            # node to destroy, so the device opened so far is left safe and released here
+            if self.backend is None:
+                self.backend, self._opening = self._opening, None
+            self.destroy_node()
+            raise
 
     # lifecycle ----------------------------------------------------------------------------------
     def _refuse_unavailable(self, change_state: Callable[..., Any]) -> Callable[..., Any]:
