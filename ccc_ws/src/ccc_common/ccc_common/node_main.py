@@ -3,13 +3,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import faulthandler
+import gc
 import re
 import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Optional, Protocol, Sequence
+from typing import Any, Callable, Iterator, Optional, Protocol, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -18,7 +21,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from ccc_common import realtime
+from ccc_common import exit_watchdog, realtime
 from ccc_common.intra_process import IntraProcessBus
 from ccc_common.ros_arguments import node_overrides
 
@@ -91,25 +94,28 @@ def run_nodes(
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     nodes: Sequence[Node] = ()
+    bus: Optional[IntraProcessBus] = None
+    code = 0
     try:
         try:
             nodes, bus = create()
         except (ValueError, ParameterException) as error:
             print(f"{name}: {error}", file=sys.stderr)
-            return 1
+            code = 1
         finally:
             starting[0] = False
-        fifo = bool(outcome and outcome.fifo)
-        if outcome is not None and nodes:
-            outcome = report_policy(nodes, outcome, policy_from[1])  # type: ignore[index]
-            fifo = outcome.fifo
-        spin_nodes(
-            nodes,
-            bus,
-            until=stop.is_set,
-            spin_window_ns=realtime.spin_window_ns(fifo),
-            collector=realtime.PROCESS_COLLECTOR,
-        )
+        if code == 0:
+            fifo = bool(outcome and outcome.fifo)
+            if outcome is not None and nodes:
+                outcome = report_policy(nodes, outcome, policy_from[1])  # type: ignore[index]
+                fifo = outcome.fifo
+            spin_nodes(
+                nodes,
+                bus,
+                until=stop.is_set,
+                spin_window_ns=realtime.spin_window_ns(fifo),
+                collector=realtime.PROCESS_COLLECTOR,
+            )
     except KeyboardInterrupt:
         if not nodes:
             print(f"{name}: stopped while starting", file=sys.stderr)
@@ -117,14 +123,55 @@ def run_nodes(
         pass
     finally:
         for node in reversed(nodes):
-            node.destroy_node()
-        rclpy.try_shutdown()
+            release = getattr(node, "release_resources", None)
+            if release is not None:
+                release()  # the stage safe and released, the bag closed: unbounded, it matters
+        with bounded_teardown(name, code):
+            for node in reversed(nodes):
+                node.destroy_node()
+            rclpy.try_shutdown()
+            nodes, bus = (), None
+            gc.collect()  # the last node's handle, and so the DDS participant, goes here
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if realtime.PROCESS_COLLECTOR is not None:
             realtime.PROCESS_COLLECTOR.deactivate()
             realtime.PROCESS_COLLECTOR = None
-    return 0
+    return code
+
+
+#: How long destroying the nodes and the DDS participant may take once the devices are released.
+TEARDOWN_LIMIT_S = 3.0
+
+
+@contextlib.contextmanager
+def bounded_teardown(
+    name: str, code: int = 0, limit_s: float = TEARDOWN_LIMIT_S
+) -> Iterator[None]:
+    """
+    Leave with ``code`` and one line if destroying the nodes hangs longer than ``limit_s``.
+
+    Fast DDS 2.14 can deadlock deleting a participant while a discovery callback runs (caught
+    here once in about 500 Ctrl-C of a lockstep launch: the controller stuck in
+    ``DomainParticipant::set_listener`` under ``rcl_node_fini``, with the GIL held). Then no
+    Python code runs, not even a signal handler, and the process would wait for SIGKILL. The
+    devices are released before this (:func:`run_nodes`), so what is left is only the DDS
+    teardown: the watchdog (:mod:`ccc_common.exit_watchdog`, no GIL needed) says so and exits
+    with the run's own code, after faulthandler has put the Python stacks on stderr. Where the
+    watchdog is unavailable, faulthandler alone ends the process (exit 1).
+    """
+    message = (
+        f"[{name}] the DDS teardown did not end within {limit_s:g} s after the devices were "
+        "released (a Fast DDS deadlock on exit; docs/reliability.md): leaving without it"
+    )
+    watchdog = exit_watchdog.arm(limit_s, message, code)
+    faulthandler.dump_traceback_later(limit_s, exit=watchdog is None)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        if watchdog is not None:
+            watchdog.disarm()
 
 
 def _override_problem(rule: str) -> str:

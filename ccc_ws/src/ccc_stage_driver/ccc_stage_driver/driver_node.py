@@ -429,11 +429,15 @@ class StageDriver(LifecycleNode):
         if self.backend is not None:
             self.backend.arm_missed_clock_fault(False)
 
-    def destroy_node(self) -> None:
-        """SIGINT, SIGTERM or the end of a run: ramp to and write the safe value, then release."""
+    def release_resources(self) -> None:
+        """Ramp to and write the safe value, then release the device (idempotent)."""
         self._stop_sampling()
         self._ramp_to_safe()
         self._release()
+
+    def destroy_node(self) -> None:
+        """SIGINT, SIGTERM or the end of a run: the device safe and released, then the node."""
+        self.release_resources()
         super().destroy_node()
 
     def _ramp_to_safe(self) -> None:

@@ -335,8 +335,12 @@ class BagRecorder(Node):
         counts = ", ".join(f"{topic} {count}" for topic, count in bag.counts.items()) or "no topic"
         self._report(f"closed {bag.folder}: {sum(bag.counts.values())} messages ({counts})")
 
-    def destroy_node(self) -> None:
+    def release_resources(self) -> None:
+        """Close the bag (idempotent)."""
         self.close_bag()
+
+    def destroy_node(self) -> None:
+        self.release_resources()
         super().destroy_node()
 
 
