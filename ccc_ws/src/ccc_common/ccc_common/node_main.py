@@ -152,7 +152,7 @@ def bounded_teardown(
     Leave with ``code`` and one line if destroying the nodes hangs longer than ``limit_s``.
 
     Fast DDS 2.14 can deadlock deleting a participant while a discovery callback runs (caught
-    here once in about 500 Ctrl-C of a lockstep launch: the controller stuck in
+    here once in about 800 Ctrl-C of a lockstep launch: the controller stuck in
     ``DomainParticipant::set_listener`` under ``rcl_node_fini``, with the GIL held). Then no
     Python code runs, not even a signal handler, and the process would wait for SIGKILL. The
     devices are released before this (:func:`run_nodes`), so what is left is only the DDS
