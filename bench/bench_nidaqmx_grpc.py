@@ -6,7 +6,8 @@ For each added transport latency (``--call-latency``) it starts the fake NI gRPC
 on wall time, measures the dry round trips as the driver does at configure
 (:mod:`ccc_stage_driver.timing_budget`), and runs the driver's real-time schedule for
 ``--seconds`` at each rate (pipelined calls, wake the measured time before the edge, write,
-wait, read), counting missed sample clocks. The load average is printed beside each figure:
+take the next edge, read), counting late waits (the card saw the wait after its edge), lost
+samples (no read took an edge's sample) and edges the loop itself came back too late for. The load average is printed beside each figure:
 this VM's call costs change several-fold with the other work on its two cores.
 
     python bench/bench_nidaqmx_grpc.py --latency 0 0.7ms --rates 100 200 300 500 --seconds 10
@@ -47,7 +48,7 @@ def run(latency_s: float, rate: float, seconds: float) -> dict:
         wake_ns = wake_early_ns(budget, 300_000, 1e9 / rate)
         late = stage.wait_for_sample_clock()
         edge_ns = time.monotonic_ns() - (round(1e9 / rate) if late else 0)
-        periods, missed = int(rate * seconds), 0
+        periods, missed, skipped = int(rate * seconds), 0, 0
         for _ in range(periods):
             deadline = edge_ns + round(1e9 / rate) - wake_ns
             while (remaining := deadline - time.monotonic_ns()) > 0:
@@ -58,6 +59,7 @@ def run(latency_s: float, rate: float, seconds: float) -> dict:
             missed += late
             edge_ns = time.monotonic_ns() - (round(1e9 / rate) if late else 0)
             stage.sample()
+            skipped += stage.take_skipped_edges()
     finally:
         stage.close(np.zeros(2))
         server.terminate()
@@ -70,7 +72,9 @@ def run(latency_s: float, rate: float, seconds: float) -> dict:
         "write_ms": summary(trips.write_s),
         "budget": budget.describe(),
         "fits": budget.fits,
-        "missed": missed,
+        "late_waits": missed,
+        "lost_samples": stage.lost_samples,
+        "edges_skipped_by_the_loop": skipped,
         "periods": periods,
     }
 

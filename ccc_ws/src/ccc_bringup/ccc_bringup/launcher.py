@@ -36,6 +36,7 @@ from ccc_bringup.suite import (
     SUITE,
 )
 from ccc_common import topics
+from ccc_common.stop_signals import StopSignals
 
 
 OUTPUT_LINES_KEPT = 500
@@ -277,11 +278,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             specs=specs,
             namespace=args.namespace,
         )
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop = StopSignals()
     exit_code = 0
-    while not stop.is_set():
+    while not stop:
         ended = [p for p in processes if p.popen.poll() is not None]
         if ended:
             exit_code = ended[0].popen.returncode or 1

@@ -38,7 +38,6 @@ from ccc_bringup.testing import (
     stop_all,
     wait_until,
 )
-from ccc_stage_driver.nidaqmx_backend import sync_waits
 
 pytestmark = pytest.mark.ros
 pytest.importorskip("nidaqmx", reason="nidaqmx (pip install 'nidaqmx[grpc]') is not installed")
@@ -283,9 +282,12 @@ def test_real_time_over_grpc_on_the_cards_clock_misses_no_edge_and_tracks_as_loc
         # now (other work on its cores): the driver said so instead of faulting, which is what
         # it must do; whether the loop then holds the clock cannot be checked here
         pytest.skip(f"{rate:g} Hz over gRPC cannot be held on this machine now: {refused[0]}")
-    # the waits after activation find the clock ran on while inactive: forgiven until one is
-    # on time (sync_waits); every later one is a latched fault (faults == 0 below)
-    assert int(status["late_sample_clocks"]) <= sync_waits(rate), (status, text)
+    # a wait of the chain that reached the card after its edge but lost no sample is counted
+    # (late_sample_clocks), not a fault; a lost sample is a latched fault (faults == 0) once
+    # the reads and waits found each other (the first quarter second, counted only)
+    print(f"{rate:g} Hz: {status['late_sample_clocks']} late waits, {status['lost_samples']} "
+          f"lost samples, {status['skipped_ticks']} edges the loop took late; fault: "
+          f"{status.get('fault') or 'none'}")
     assert status["faults"] == "0" and status["state"] == "ok", (status.get("fault"), text)
     assert int(status["samples"]) >= 60.0 * rate
     tracked = report.load_run(bag).overall

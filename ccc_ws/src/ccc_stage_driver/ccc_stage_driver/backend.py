@@ -34,6 +34,9 @@ class StageBackend(Protocol):
     #: True when the backend's sample clock paces the loop (``wait_for_sample_clock``), False
     #: when the driver's own deadlines do.
     hardware_timed: bool
+    #: Sample clock edges whose samples nobody read, as the backend could tell (0 without a
+    #: sample clock of its own).
+    lost_samples: int
 
     def connect(self) -> None:
         """Acquire the device and start its clocks (lifecycle configure); BackendUnavailable."""
@@ -45,6 +48,10 @@ class StageBackend(Protocol):
 
     def arm_missed_clock_fault(self, armed: bool) -> None:
         """Armed: a missed sample clock (after the first wait) raises BackendFault once."""
+        ...
+
+    def take_skipped_edges(self) -> int:
+        """Sample clock edges since the last call the loop took too late (samples lost)."""
         ...
 
     def sample(self) -> NDArray[np.float64]:

@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import os
 from pathlib import Path
@@ -84,6 +85,7 @@ from nidaqmx._stubs import nidaqmx_pb2, nidaqmx_pb2_grpc
 from nidaqmx.error_codes import DAQmxErrors
 import numpy as np
 
+from ccc_common.stop_signals import StopSignals
 from ccc_sim.model import default_stage_yaml, PiezoStage, StageParams
 from ccc_stage_driver.nidaqmx_backend import started_thread_pool
 
@@ -187,6 +189,7 @@ class _Injection:
     missed: int = 1
     as_error: bool = True
     kill: bool = False  # the server process dies in this call (SIGKILL)
+    stall_s: float = 0.0  # the call reaches the card this much later (a network stall)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -301,6 +304,18 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
                 )
             )
 
+    def inject_stall(
+        self, seconds: float, after_samples: int = 0, call: str = "WaitForNextSampleClock"
+    ) -> None:
+        """
+        Hold the first ``call`` after ``after_samples`` clocks ``seconds`` on its way in.
+
+        A network or scheduler stall: the call reaches the card that much later, while the
+        card's clock runs on (a wait held past its edge is late, as on a card).
+        """
+        with self._lock:
+            self._injections.append(_Injection(after_samples, call, stall_s=float(seconds)))
+
     def inject_kill(self, after_samples: int = 0, call: str = "WriteAnalogF64") -> None:
         """
         Kill this process (SIGKILL) inside ``call`` once ``after_samples`` clocks have passed.
@@ -340,6 +355,7 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
         two ways).
         """
         self._transit()
+        self._stall(name)
         arrived_ns = time.monotonic_ns()
         try:
             with self._lock:
@@ -360,6 +376,19 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
         finally:
             self._transit()
 
+    def _stall(self, name: str) -> None:
+        """An injected stall of this call on its way in (outside the lock: the clock runs on)."""
+        with self._lock:
+            stall = next(
+                (i for i in self._injections if i.stall_s and i.call == name
+                 and self.samples >= i.after_samples),
+                None,
+            )
+            if stall is not None:
+                self._injections.remove(stall)
+        if stall is not None:
+            time.sleep(stall.stall_s)
+
     def _transit(self) -> None:
         """One way of a call's latency: (latency +/- jitter) / 2."""
         if self.call_latency_s > 0.0:
@@ -368,7 +397,7 @@ class FakeDaqServer(nidaqmx_pb2_grpc.NiDAQmxServicer):
 
     def _fire(self, name: str) -> None:
         for injection in list(self._injections):
-            if injection.late or injection.call not in (name, "any"):
+            if injection.late or injection.stall_s or injection.call not in (name, "any"):
                 continue
             if self.samples >= injection.after_samples:
                 if injection.kill:
@@ -1000,11 +1029,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         servicer.inject_late(after)
     if args.kill_after is not None:
         servicer.inject_kill(args.kill_after, args.kill_call)
+    stop = StopSignals()  # before the address: a client may stop it as soon as it reads that
+    # NI's server is C++, with no collector to stop it mid-run: what exists after start-up (the
+    # stage model, gRPC, protobuf) is never scanned again. A full collection of it took 24 ms
+    # here, in the middle of a 200 Hz run (5 ms periods).
+    gc.collect()
+    gc.freeze()
     print(address, flush=True)
-
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
     stop.wait()
     server.stop(0.5).wait()
     last = servicer.last_ao_values

@@ -615,6 +615,9 @@ class StageDriver(LifecycleNode):
                         self._edges.late(time.monotonic_ns())
                     else:
                         self._edges.on_time(time.monotonic_ns())
+                    skipped = backend.take_skipped_edges()
+                    if skipped and self.mode == "realtime":
+                        stamp_ns = self._skip_edges(skipped, stamp_ns)
                 measured = backend.sample()
         except BackendFault as exc:
             self._fault(f"{self.backend_name} backend: {exc}")
@@ -642,6 +645,19 @@ class StageDriver(LifecycleNode):
             true_position = backend.true_position()
             if true_position is not None:
                 self._true_pub.publish(self._cdr.pack(stamp_ns, *float_pair(true_position)))
+
+    def _skip_edges(self, skipped: int, stamp_ns: int) -> int:
+        """
+        The loop came back ``skipped`` edges late (their samples lost): on to the card's edge.
+
+        The sample taken is the newest edge's, stamped on the card's clock, ``t_first + k T``
+        with k counted on by the edges passed; the edges in between count as skipped ticks.
+        """
+        k = self.k + skipped
+        stamp_ns += self._stage_time_ns(k) - self._stage_time_ns(self.k)
+        self.k, self._next_k = k, k + 1
+        self.counts["skipped_ticks"] += skipped
+        return stamp_ns
 
     def _backend_failed(self) -> None:
         """Real time: the next tick a period away, doubled per failure in a row (no busy loop)."""
@@ -949,6 +965,7 @@ class StageDriver(LifecycleNode):
             output_y=self.guard.output[1],
             dac_noise_shaping=self.shaper is not None,
             leftover_commanders=len(self._commanders.leftovers),
+            lost_samples=self.backend.lost_samples if self.backend is not None else 0,
             **realtime.diagnostics_values(),
         )
         if self.latencies:

@@ -25,10 +25,12 @@ the C path against a stand-in for the C library.
 
 Over gRPC every call is a network round trip (~1-2 ms here), three per period. On a card's clock
 (:meth:`NidaqmxBackend.pipeline_calls`, chosen by the driver from its timing budget,
-:mod:`ccc_stage_driver.timing_budget`) the backend keeps the period's write, wait and read in
-flight together as gRPC futures: the write only has to reach the card before the edge, the wait
-returns at the edge, and the read (HWTSP: the sample of the next edge) is answered right after
-it. A period then costs one round trip instead of three.
+:mod:`ccc_stage_driver.timing_budget`) the waits run on a thread of their own, each sent with an
+HWTSP read as the last one returns (:mod:`ccc_stage_driver.sample_clock_chain`): the loop only
+takes their answers, so its own wake-ups no longer decide whether a wait reaches the card before
+its edge. The reads are matched to the edges by when they came back (``_read_of_edge``). The
+write is in flight while the loop takes the next edge; it only has to reach the card before that
+edge. A late wait of the chain that lost no sample is counted, not a fault (``_take_edges``).
 
 ROS-free.
 """
@@ -37,12 +39,13 @@ from __future__ import annotations
 
 import collections
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait as wait_for_futures
 import ctypes
 import dataclasses
 import math
 import re
 import threading
+import time
 from typing import Any, Callable, Optional
 
 import numpy as np
@@ -50,6 +53,8 @@ from numpy.typing import NDArray
 
 from ccc_common.amplifier import AMPLIFIER_GAIN_V_PER_V
 from ccc_stage_driver.backend import BackendFault, BackendUnavailable
+from ccc_stage_driver.sample_clock_chain import chain_depth, EdgeAnswer, SampleClockChain
+from ccc_stage_driver.timing_budget import EdgeEstimate
 
 __all__ = [
     "BackendFault",
@@ -317,6 +322,10 @@ def _first_line(text: Any) -> str:
     return ""
 
 
+#: Pipelined: how far (periods) a read's answer may come back from its edge's wait's answer and
+#: still be that edge's; the read of the edge before comes back a period earlier, the next one
+#: a period later.
+READ_MATCH_PERIODS = 0.75
 #: Call threads of the pipelined gRPC calls: a period's write, wait and read are in flight at once.
 PIPELINED_CALLS = 3
 
@@ -374,6 +383,8 @@ class NidaqmxBackend:
         self.late_sample_clocks = 0
         #: Sample clocks waited for since connect().
         self.samples = 0
+        #: Pipelined: edges whose samples nobody read (the chain's late waits, see _take_edges).
+        self.lost_samples = 0
         #: How long one wait/read/write may take before DAQmx times out (s).
         self.io_timeout_s = max(1.0, 10.0 / self.control_rate_hz)
         self.rpc_timeout_s = float(rpc_timeout_s)
@@ -400,8 +411,14 @@ class NidaqmxBackend:
         self._write_request: Any = None  # gRPC: the AO write and the AI read, built once
         self._read_request: Any = None
         self._write_future: Any = None  # pipelined: the calls in flight
-        self._read_future: Any = None
+        # pipelined: the reads in flight or answered, in order (bounded: stale ones are dropped)
+        self._reads: collections.deque[Future] = collections.deque(maxlen=64)
+        self._newest_wait_ns: Optional[int] = None  # pipelined: the edge sample() reads
         self._call_threads: Optional[ThreadPoolExecutor] = None  # pipelined: who makes them
+        self._chain: Optional[SampleClockChain] = None  # pipelined: the waits and their reads
+        self._skipped_edges = 0  # pipelined: edges whose samples the loop took too late
+        self._edges = EdgeEstimate(1e9 / self.control_rate_hz)  # pipelined: the card's edges
+        self._late_by_periods = 0.0  # pipelined: the last late answer, after the edge before
         self._in_flight = np.zeros(2)
         self._acknowledged: Optional[NDArray[np.float64]] = None
 
@@ -664,6 +681,17 @@ class NidaqmxBackend:
         self._pipelined = bool(enabled) and self._write_request is not None and self._running
         if self._pipelined and self._call_threads is None:
             self._call_threads = started_thread_pool(PIPELINED_CALLS, "daqmx call")
+        if self._pipelined and self._chain is None:
+            client = self._ai._interpreter._client
+            self._chain = SampleClockChain(
+                lambda: client.WaitForNextSampleClock(
+                    self._wait_request, timeout=self.io_timeout_s
+                ),
+                lambda previous: self._call_threads.submit(self._read_after, previous),
+                chain_depth(self.control_rate_hz),
+                goes_on=_is_late_reply,
+                name="daqmx sample clock",
+            )
         return self._pipelined
 
     def _in_flight_call(self, method: Any, request: Any) -> Any:
@@ -679,21 +707,38 @@ class NidaqmxBackend:
         assert self._call_threads is not None
         return self._call_threads.submit(method, request, timeout=self.io_timeout_s)
 
+    def _read_after(self, previous: Optional[Future]) -> tuple[Any, int]:
+        """The HWTSP read once ``previous`` (the read before) is answered: (response, when)."""
+        if previous is not None:
+            wait_for_futures([previous], timeout=self.io_timeout_s)
+        client = self._ai._interpreter._client
+        response = client.ReadAnalogF64(self._read_request, timeout=self.io_timeout_s)
+        return response, time.monotonic_ns()
+
     def _answer(self, future: Any) -> Any:
         """The response of a gRPC future; its error as nidaqmx raises it (DaqError, RpcError)."""
-        import grpc
-
         try:
             return future.result()
-        except grpc.RpcError as exc:
+        except Exception as exc:
+            self._raise_as_nidaqmx(exc)
+
+    def _raise_as_nidaqmx(self, exc: BaseException) -> Any:
+        """Raise a call's error as nidaqmx would have (a gRPC error: DaqError or RpcError)."""
+        import grpc
+
+        if isinstance(exc, grpc.RpcError):
             self._ai._interpreter._handle_rpc_error(exc)
+        raise exc
 
     def _settle(self) -> None:
         """Forget the pipelined calls in flight (after an error, before close or a new mode)."""
-        for future in (self._write_future, self._read_future):
+        if self._chain is not None:
+            self._chain.stop()
+        for future in (self._write_future, *self._reads):
             if future is not None:
                 future.cancel()
-        self._write_future = self._read_future = None
+        self._write_future, self._newest_wait_ns = None, None
+        self._reads.clear()
 
     def _settle_write(self) -> None:
         """The answer of the pipelined write; its DAQmx error raised as a write fault."""
@@ -723,6 +768,57 @@ class NidaqmxBackend:
             self._ai._interpreter._check_for_error_from_response(response.status)
         return bool(response.is_late) or -abs(response.status) in LATE_ERROR_CODES
 
+    def _take_edges(self) -> tuple[int, bool, int]:
+        """
+        Pipelined: the edges the chain waited for since the last take; (how many, late, lost).
+
+        The newest edge's read is the sample; the older edges' samples the loop came back too
+        late for (counted in :meth:`take_skipped_edges`). A late wait of the chain (it reached
+        the card after its edge: the transport, not the loop) loses nothing as long as it and
+        its read arrived before the edge after: the read takes that edge's sample, and the
+        output does not depend on the wait (a write is latched at the edge after it arrives).
+        Lost: edges whose samples nobody read, from when the late answers came back against
+        the edges estimated from the on-time ones (conservative: an answer 3/4 of a period or
+        more after the edge it was sent for counts as one more edge,
+        :class:`~ccc_stage_driver.timing_budget.EdgeEstimate`).
+        """
+        assert self._chain is not None
+        answers = self._chain.take(self.io_timeout_s + self.rpc_timeout_s)
+        newest = answers[-1]
+        self._skipped_edges += len(answers) - 1
+        self._reads.extend(answer.read for answer in answers if answer.read is not None)
+        self._newest_wait_ns = newest.returned_ns
+        late_any, lost = False, 0
+        for answer in answers:
+            late = self._late_answer(answer)
+            if late:
+                returned_ns = answer.returned_ns
+                if self._edges.edge_ns is not None:
+                    self._late_by_periods = (
+                        returned_ns - self._edges.edge_ns
+                    ) / self._edges.period_ns
+                lost += self._edges.edges_since(returned_ns) - 1
+                self._edges.late(returned_ns)
+            else:
+                self._edges.on_time(answer.returned_ns)
+            late_any = late_any or late
+        return len(answers), late_any, lost
+
+    def _late_answer(self, answer: EdgeAnswer) -> bool:
+        """Late, from one wait's answer; a DAQmx error other than "late" raised."""
+        try:
+            return bool(self._wait_answer(self._response(answer)))
+        except self._nidaqmx.errors.DaqError as exc:
+            if exc.error_code not in LATE_ERROR_CODES:
+                raise
+            return True
+
+    def _response(self, answer: EdgeAnswer) -> Any:
+        """An answer's response; its error as nidaqmx raises it (DaqError, RpcError)."""
+        if answer.error is not None:
+            self._raise_as_nidaqmx(answer.error)
+        return answer.response
+
     def arm_missed_clock_fault(self, armed: bool) -> None:
         """
         ``armed``: a missed sample clock raises :class:`BackendFault` once (the driver's fault).
@@ -732,10 +828,28 @@ class NidaqmxBackend:
         so DAQmx reports missed edges for the first, and a late wait returns at once, off the
         edges, so over a slow transport the next may be late too. A fault disarms (the driver
         keeps sampling while it ramps to the safe value); so does ``armed=False`` (the driver's
-        ramps: counted only). Unarmed, late waits are counted only.
+        ramps: counted only). Unarmed, late waits are counted only. With the pipelined calls
+        every miss in the first ``sync_waits`` edges is forgiven: the chain's reads and waits
+        find each other there (a read sent before its edge whose sample was taken answers with
+        the next one, :meth:`_read_of_edge`).
         """
         self._late_is_fault = bool(armed)
         self._forgive_late = sync_waits(self.control_rate_hz) if armed else 0
+        if armed and self._chain is not None:  # a new run: no answer from before it
+            self._chain.stop()
+            self._skipped_edges = 0
+            self._edges.reset()
+
+    def take_skipped_edges(self) -> int:
+        """
+        Edges since the last call whose samples the loop took too late (lost; HWTSP has none).
+
+        Only with pipelined calls: the waits then go on without the loop
+        (:mod:`ccc_stage_driver.sample_clock_chain`), and a loop that came back late finds the
+        edges it did not take. Otherwise the loop's own wait is late instead.
+        """
+        skipped, self._skipped_edges = self._skipped_edges, 0
+        return skipped
 
     def wait_for_sample_clock(self) -> bool:
         """
@@ -747,20 +861,10 @@ class NidaqmxBackend:
         :class:`BackendFault`. Any other DAQmx problem raises :class:`BackendFault`.
         """
         self._require_running()
+        edges, lost = 1, None
         try:
             if self._pipelined:
-                if self._read_future is not None:  # a read nobody took: its sample is gone
-                    self._read_future.cancel()
-                interpreter = self._ai._interpreter
-                waiting = self._in_flight_call(
-                    interpreter._client.WaitForNextSampleClock, self._wait_request
-                )
-                # HWTSP: a read of a sample already read takes the next edge's, so it is
-                # answered right after the wait, with no round trip in between
-                self._read_future = self._in_flight_call(
-                    interpreter._client.ReadAnalogF64, self._read_request
-                )
-                late = self._wait_answer(self._answer(waiting))
+                edges, late, lost = self._take_edges()
             else:
                 late = self._wait()
         except self._nidaqmx.errors.DaqError as exc:
@@ -776,39 +880,92 @@ class NidaqmxBackend:
         except BackendFault:
             self._settle()
             raise
-        self.samples += 1
+        self.samples += edges
         if self._late_write:
             late, self._late_write = True, False
         if late:
             self.late_sample_clocks += 1
-        forgiven = late and self._forgive_late > 0
-        self._forgive_late = self._forgive_late - 1 if forgiven else 0
-        if late and self._late_is_fault and not forgiven:
+        if lost is None:  # one call after the other: forgiven until a wait is on time
+            forgiven = late and self._forgive_late > 0
+            self._forgive_late = self._forgive_late - 1 if forgiven else 0
+        else:  # pipelined: the first sync_waits edges after arming (reads and waits pair up)
+            forgiven = self._forgive_late > 0
+            self._forgive_late = max(0, self._forgive_late - edges)
+            self.lost_samples += lost
+        # a late wait of the chain that lost no sample changed nothing on the card: counted only
+        missed = late if lost is None else lost > 0
+        if missed and self._late_is_fault and not forgiven:
             self._late_is_fault = False
+            what = (
+                "the loop was late for edge {edge}; the output held one period longer"
+                if lost is None
+                else "the wait and the read for edge {edge} reached the card after the edge "
+                f"after it: a sample was lost (their answers came {self._late_by_periods:.2f} "
+                "periods after the edge before)"
+            )
             raise BackendFault(
-                f"missed sample clock on {self.settings.device} ({self.where}): the loop was "
-                f"late for edge {self.samples} ({self.late_sample_clocks} late of "
-                f"{self.samples}); the output held one period longer"
+                f"missed sample clock on {self.settings.device} ({self.where}): "
+                + what.format(edge=self.samples)
+                + f" ({self.late_sample_clocks} late of {self.samples})"
             )
         return late
 
     def sample(self) -> NDArray[np.float64]:
         """The AI conversion of this sample clock edge: (x, y) position in m."""
         self._require_running()
-        future, self._read_future = self._read_future, None
+        wait_ns, self._newest_wait_ns = self._newest_wait_ns, None
+        response: Any = True
         try:
-            if future is not None:
-                response = self._answer(future)
-                self._ai._interpreter._check_for_error_from_response(
-                    response.status, samps_per_chan_read=response.samps_per_chan_read
-                )
-                self._volts[:] = response.read_array
+            if wait_ns is not None:  # pipelined: the read answered at this edge
+                response = self._read_of_edge(wait_ns)
+                if response is not None:
+                    self._ai._interpreter._check_for_error_from_response(
+                        response.status, samps_per_chan_read=response.samps_per_chan_read
+                    )
+                    self._volts[:] = response.read_array
             else:
                 self._reader.read_one_sample(self._volts, timeout=self.io_timeout_s)
         except Exception as exc:
             self._settle()
             raise self._fault("read of the sensor inputs", exc) from None
+        if response is None:
+            self._lost_sample()
         return (self._volts - self._offset) / self._scale
+
+    def _read_of_edge(self, wait_ns: int) -> Any:
+        """
+        Pipelined: the read answered at the edge whose wait returned at ``wait_ns``; None: lost.
+
+        Reads are matched to edges by when they came back, within READ_MATCH_PERIODS of the
+        wait: a read that reached the card after its edge's sample was taken waits for the next
+        edge and answers with that one (seen: every read of a 200 Hz run one edge ahead of its
+        wait, so each sample a period newer than its stamp). Earlier reads are dropped; a later
+        one is kept for the next edge, and this edge's sample is lost (:meth:`_lost_sample`).
+        The wait's and the read's answers of one edge come back up to a few ms apart here.
+        """
+        window_ns = READ_MATCH_PERIODS * self._edges.period_ns
+        while self._reads:
+            head = self._reads[0]
+            remaining_ns = wait_ns + window_ns - time.monotonic_ns()
+            wait_for_futures([head], timeout=max(0.0, remaining_ns / 1e9))
+            if not head.done():
+                return None  # it waits for the next edge: that edge's sample
+            self._reads.popleft()
+            response, answered_ns = self._answer(head)
+            if answered_ns >= wait_ns - window_ns:
+                return response
+        return None
+
+    def _lost_sample(self) -> None:
+        """No read took this edge's sample: the last one again, counted; a fault when armed."""
+        self.lost_samples += 1
+        if self._late_is_fault and not self._forgive_late:
+            self._late_is_fault = False
+            raise BackendFault(
+                f"missed sample clock on {self.settings.device} ({self.where}): no read took "
+                f"the sample of edge {self.samples} (it reached the card after the edge after "
+                "it); the last sample was used again"
+            )
 
     def write(self, volts: NDArray[np.float64]) -> None:
         """Amplifier input (x, y) in V: output at the next sample clock edge, held to the next."""
@@ -885,6 +1042,9 @@ class NidaqmxBackend:
                 pass
         self._settle()
         self._pipelined = False
+        if self._chain is not None:  # its wait back first: the safe value's wait is the only one
+            self._chain.close(settle_s=min(1.0, 2.0 / self.control_rate_hz))
+            self._chain = None
         if self._call_threads is not None:
             self._call_threads.shutdown(wait=False, cancel_futures=True)
             self._call_threads = None
@@ -967,6 +1127,17 @@ def create(
     ones take their defaults). Bad values raise ValueError naming them. Nothing is opened yet.
     """
     return NidaqmxBackend(settings_from_parameters(parameters), control_rate_hz, initial_command)
+
+
+def _is_late_reply(exc: BaseException) -> bool:
+    """A gRPC error with a DAQmx "late" code (``ni-error`` trailer, as ni/grpc-device sends)."""
+    metadata = getattr(exc, "trailing_metadata", None)
+    try:
+        entries = metadata() if callable(metadata) else ()
+        codes = [int(entry.value) for entry in entries or () if entry.key == "ni-error"]
+    except (TypeError, ValueError, AttributeError):
+        return False
+    return any(code in LATE_ERROR_CODES for code in codes)
 
 
 def _rpc_code(exc: Any) -> str:

@@ -53,6 +53,12 @@ class SimBackend:
     def arm_missed_clock_fault(self, armed: bool) -> None:
         """No sample clock of its own: nothing to miss."""
 
+    lost_samples = 0  # every sample is the model's next: none can be lost
+
+    def take_skipped_edges(self) -> int:
+        """The driver's deadlines are the clock: it counts its own skipped ticks."""
+        return 0
+
     def write(self, volts: NDArray[np.float64]) -> None:
         self._held = np.asarray(volts, float).reshape(2).copy()
 

@@ -9,7 +9,8 @@ On a card's sample clock (DAQmx hardware-timed single point) one control period 
               (t_ret)         (t_read)     (t_reserve)                          (t_write)  (t_req)
 
 The write and the wait's request must reach the card before edge k + 1, or the write goes out
-one edge late and the wait reports a missed sample clock (a latched fault while active). The
+one edge late and the wait reports a missed sample clock (a latched fault while active; with
+the pipelined calls only when a sample was lost, :mod:`ccc_stage_driver.sample_clock_chain`). The
 driver writes as soon as the command for sample k is there, and at the latest ``t_wake`` before
 the next edge (counted from the wait's return, the driver's view of the edge). Calls made one
 after the other (the local driver; gRPC on an emulator's virtual clock)::
@@ -17,8 +18,9 @@ after the other (the local driver; gRPC on an emulator's virtual clock)::
     t_wake = t_write,hi + t_call,hi + t_margin
     T_min  = t_wake + t_read,hi + T_RESERVE_S                                    [s]
 
-Pipelined (gRPC on a card's clock: the write, the wait and the read in flight together, one
-round trip, :meth:`NidaqmxBackend.pipeline_calls`; the read's answer comes with the wait's)::
+Pipelined (gRPC on a card's clock, :meth:`NidaqmxBackend.pipeline_calls`: the waits and reads
+on their own thread, each wait sent as the last returns; the write in flight while the loop
+takes the next edge, so a period holds one round trip of the write)::
 
     t_wake = t_call,hi + t_margin
     T_min  = t_wake + T_RESERVE_S                                                [s]
@@ -261,12 +263,18 @@ class EdgeEstimate:
         """Forget the edges: found again from the next waits (at activation)."""
         self.edge_ns = None
 
+    def edges_since(self, returned_ns: int) -> int:
+        """``n``: the edges since the last one waited for, by a return at ``returned_ns``."""
+        if self.edge_ns is None:
+            return 1
+        return max(1, math.floor((returned_ns - self.edge_ns) / self.period_ns + 0.25))
+
     def on_time(self, returned_ns: int) -> None:
         """A wait returned at ``returned_ns``, on time: its edge is the next one."""
         if self.edge_ns is None:
             self.edge_ns = float(returned_ns)
             return
-        edges = max(1, math.floor((returned_ns - self.edge_ns) / self.period_ns + 0.25))
+        edges = self.edges_since(returned_ns)
         edge = min(self.edge_ns + edges * self.period_ns, float(returned_ns))
         self.edge_ns = edge + EDGE_CREEP * (returned_ns - edge)
 

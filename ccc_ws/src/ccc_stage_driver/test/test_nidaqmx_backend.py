@@ -754,6 +754,68 @@ def test_pipelined_a_failed_write_is_a_write_fault_at_the_wait(wall: tuple[str, 
     assert stage.close(np.zeros(2)) is None
 
 
+def test_pipelined_the_waits_go_on_without_the_loop_and_a_late_loop_skips_edges(
+    wall: tuple[str, Any],
+) -> None:
+    """The next wait leaves as the last returns: a loop 2.5 periods late finds two edges."""
+    address, servicer = wall
+    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), SLOW, np.zeros(2))
+    stage.connect()
+    assert stage.pipeline_calls(True)
+    stage.arm_missed_clock_fault(True)
+    for _ in range(3):  # onto the clock (the late ones after arming are forgiven)
+        stage.write(np.zeros(2))
+        stage.wait_for_sample_clock()
+        stage.sample()
+    assert stage.take_skipped_edges() == 0
+    waited = servicer.samples
+    time.sleep(2.5 / SLOW)  # the loop stalls for 2.5 periods: the chain waits on
+    assert servicer.samples == waited + 2
+    began = time.monotonic()
+    assert stage.wait_for_sample_clock() is False  # no wait was late: nothing missed
+    assert time.monotonic() - began < 0.4 / SLOW  # both were answered: no third wait
+    stage.sample()  # the newer edge's; the older one's sample the loop came back too late for
+    assert stage.take_skipped_edges() == 1 and stage.lost_samples == 0
+    assert stage.close(np.zeros(2)) is None
+
+
+def test_pipelined_a_late_wait_that_lost_no_sample_is_counted_a_lost_sample_is_the_fault(
+    wall: tuple[str, Any],
+) -> None:
+    """
+    A wait held on its way to the card past its edge: late; the fault only when a sample is lost.
+
+    Held 1.3 periods, the wait is late but the read sent with the next wait still takes its
+    edge's sample: counted in ``late_sample_clocks``, nothing lost, no fault. Held 2.4 periods,
+    two edges passed: one edge's sample was never read, the missed-clock fault.
+    """
+    address, servicer = wall
+    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), SLOW, np.zeros(2))
+    stage.connect()
+    assert stage.pipeline_calls(True)
+    stage.arm_missed_clock_fault(True)
+
+    def periods(n: int) -> list[bool]:
+        late = []
+        for _ in range(n):
+            stage.write(np.zeros(2))
+            late.append(stage.wait_for_sample_clock())
+            stage.sample()
+        return late
+
+    periods(4)
+    on_clock = stage.late_sample_clocks
+    # the next wait is at the card already (sent as the last returned): hold the one after it
+    servicer.inject_stall(1.3 / SLOW, after_samples=servicer.samples + 1)
+    assert periods(4).count(True) == 1
+    assert stage.late_sample_clocks == on_clock + 1 and stage.lost_samples == 0
+    servicer.inject_stall(2.4 / SLOW, after_samples=servicer.samples + 1)
+    with pytest.raises(BackendFault, match="missed sample clock .* a sample was lost"):
+        periods(4)
+    assert stage.lost_samples >= 1
+    assert stage.close(np.zeros(2)) is None
+
+
 def test_the_dry_round_trips_tell_a_cards_clock_from_a_virtual_one(
     fake: tuple[str, Any], wall: tuple[str, Any]
 ) -> None:
