@@ -243,10 +243,10 @@ def recorded_run(tmp_path: Path, name: str, address: str, rate: float, lockstep:
     return status, bag, lines
 
 
-#: The 60 s real-time runs need the two cores to themselves more than CI gives them. On this VM,
-#: with the driver's real-time policy, 100 Hz held 60 s in 5 of 6 quiet runs (a missed clock
-#: after about 2 s in the other; the driver's wake-ups are 1.6-5 ms late now and then) and
-#: 200 Hz seldom 5 s (docs/hardware.md). Opt in where the machine is quiet: CCC_REALTIME_TESTS=1.
+#: The 60 s real-time runs need the two cores to themselves more than CI gives them (Python gRPC
+#: on both sides of the transport, answers up to 10 ms late here now and then). On this VM, quiet,
+#: with the driver's real-time policy, 100 Hz and 200 Hz each held 60 s in 3 of 3 runs
+#: (docs/hardware.md). Opt in where the machine is quiet: CCC_REALTIME_TESTS=1.
 REALTIME_TESTS = os.environ.get("CCC_REALTIME_TESTS") == "1"
 
 

@@ -754,15 +754,21 @@ def test_pipelined_a_failed_write_is_a_write_fault_at_the_wait(wall: tuple[str, 
     assert stage.close(np.zeros(2)) is None
 
 
+def armed_pipelined_stage(address: str) -> NidaqmxBackend:
+    """The backend on the wall-clock fake, its calls pipelined, a missed clock a fault."""
+    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), SLOW, np.zeros(2))
+    stage.connect()
+    assert stage.pipeline_calls(True)
+    stage.arm_missed_clock_fault(True)
+    return stage
+
+
 def test_pipelined_the_waits_go_on_without_the_loop_and_a_late_loop_skips_edges(
     wall: tuple[str, Any],
 ) -> None:
     """The next wait leaves as the last returns: a loop 2.5 periods late finds two edges."""
     address, servicer = wall
-    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), SLOW, np.zeros(2))
-    stage.connect()
-    assert stage.pipeline_calls(True)
-    stage.arm_missed_clock_fault(True)
+    stage = armed_pipelined_stage(address)
     for _ in range(3):  # onto the clock (the late ones after arming are forgiven)
         stage.write(np.zeros(2))
         stage.wait_for_sample_clock()
@@ -790,10 +796,7 @@ def test_pipelined_a_late_wait_that_lost_no_sample_is_counted_a_lost_sample_is_t
     two edges passed: one edge's sample was never read, the missed-clock fault.
     """
     address, servicer = wall
-    stage = NidaqmxBackend(NidaqmxSettings(grpc_address=address), SLOW, np.zeros(2))
-    stage.connect()
-    assert stage.pipeline_calls(True)
-    stage.arm_missed_clock_fault(True)
+    stage = armed_pipelined_stage(address)
 
     def periods(n: int) -> list[bool]:
         late = []
