@@ -48,8 +48,9 @@ Every call can be given a transport latency (``call_latency_s`` + uniform jitter
 ``call_jitter_s`` either side, ``--call-latency 0.7ms --call-jitter 0.2ms``): half of it before
 the call reaches the card, half before the answer leaves, as on a network.
 
-Fault injection, in-process (:meth:`FakeDaqServer.inject`, :meth:`FakeDaqServer.inject_late`) or
-from the command line (``--fail-after N --error CODE``, ``--late-after N``). A DAQmx error goes
+Fault injection, in-process (:meth:`FakeDaqServer.inject`, :meth:`FakeDaqServer.inject_late`,
+:meth:`FakeDaqServer.inject_stall`: one call held on its way in) or from the command line
+(``--fail-after N --error CODE``, ``--late-after N``). A DAQmx error goes
 out as ni/grpc-device sends it (``ApiErrorAndDescriptionToStatus``): gRPC status UNKNOWN, the
 details DAQmx's extended error info (the text, then ``Task Name:`` and ``Status Code:`` lines),
 and the code in the trailing metadata ``ni-error: <code>``; nidaqmx's gRPC interpreter raises
