@@ -108,9 +108,12 @@ def test_start_suite_and_the_cli_pass_the_namespace(monkeypatch):
         "start_suite",
         lambda *args, **kwargs: namespaces.append(kwargs["namespace"]) or [],
     )
-    monkeypatch.setattr(launcher.signal, "signal", lambda *args: None)
+    class StoppedAtOnce:  # a Ctrl-C already received: main starts, then stops at once
+        def __bool__(self) -> bool:
+            return True
+
+    monkeypatch.setattr(launcher, "StopSignals", StoppedAtOnce)
     monkeypatch.setattr(launcher, "stop_all", lambda processes: None)
-    monkeypatch.setattr(launcher.threading.Event, "is_set", lambda self: True)  # stop at once
     assert launcher.main(["--namespace", "stage2"]) == 0 and namespaces == ["stage2"]
 
 
