@@ -108,6 +108,7 @@ def test_start_suite_and_the_cli_pass_the_namespace(monkeypatch):
         "start_suite",
         lambda *args, **kwargs: namespaces.append(kwargs["namespace"]) or [],
     )
+
     class StoppedAtOnce:  # a Ctrl-C already received: main starts, then stops at once
         def __bool__(self) -> bool:
             return True
