@@ -108,12 +108,8 @@ def test_start_suite_and_the_cli_pass_the_namespace(monkeypatch):
         "start_suite",
         lambda *args, **kwargs: namespaces.append(kwargs["namespace"]) or [],
     )
-
-    class StoppedAtOnce:  # a Ctrl-C already received: main starts, then stops at once
-        def __bool__(self) -> bool:
-            return True
-
-    monkeypatch.setattr(launcher, "StopSignals", StoppedAtOnce)
+    # a Ctrl-C already received (a non-empty list is true, as StopSignals is): stop at once
+    monkeypatch.setattr(launcher, "StopSignals", lambda: ["SIGINT"])
     monkeypatch.setattr(launcher, "stop_all", lambda processes: None)
     assert launcher.main(["--namespace", "stage2"]) == 0 and namespaces == ["stage2"]
 
