@@ -48,7 +48,7 @@ def run(latency_s: float, rate: float, seconds: float) -> dict:
         wake_ns = wake_early_ns(budget, 300_000, 1e9 / rate)
         late = stage.wait_for_sample_clock()
         edge_ns = time.monotonic_ns() - (round(1e9 / rate) if late else 0)
-        periods, missed, skipped = int(rate * seconds), 0, 0
+        periods, late_waits, skipped = int(rate * seconds), 0, 0
         for _ in range(periods):
             deadline = edge_ns + round(1e9 / rate) - wake_ns
             while (remaining := deadline - time.monotonic_ns()) > 0:
@@ -56,7 +56,7 @@ def run(latency_s: float, rate: float, seconds: float) -> dict:
                     time.sleep((remaining - 150_000) / 1e9)
             stage.write(np.ones(2))
             late = stage.wait_for_sample_clock()
-            missed += late
+            late_waits += late
             edge_ns = time.monotonic_ns() - (round(1e9 / rate) if late else 0)
             stage.sample()
             skipped += stage.take_skipped_edges()
@@ -72,7 +72,7 @@ def run(latency_s: float, rate: float, seconds: float) -> dict:
         "write_ms": summary(trips.write_s),
         "budget": budget.describe(),
         "fits": budget.fits,
-        "late_waits": missed,
+        "late_waits": late_waits,
         "lost_samples": stage.lost_samples,
         "edges_skipped_by_the_loop": skipped,
         "periods": periods,

@@ -326,7 +326,8 @@ def _first_line(text: Any) -> str:
 #: still be that edge's; the read of the edge before comes back a period earlier, the next one
 #: a period later.
 READ_MATCH_PERIODS = 0.75
-#: Call threads of the pipelined gRPC calls: a period's write, wait and read are in flight at once.
+#: Call threads of the pipelined gRPC calls: the write, and the read each chained wait sends
+#: (it waits for the read before it), with one to spare (the waits have a thread of their own).
 PIPELINED_CALLS = 3
 
 

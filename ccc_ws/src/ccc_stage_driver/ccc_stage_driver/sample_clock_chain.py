@@ -84,8 +84,6 @@ class SampleClockChain:
         self._generation = 0  # a stop forgets the call in flight: its answer is dropped
         self._in_flight = False
         self._closed = False
-        #: Waits sent since the chain was made.
-        self.waits = 0
         #: Times the chain paused because the loop left ``depth`` answers untaken.
         self.pauses = 0
         # started now, before the loop: it inherits the caller's scheduling policy, and a thread
@@ -173,7 +171,6 @@ class SampleClockChain:
             last_read = read
             with self._changed:
                 self._in_flight = False
-                self.waits += 1
                 if generation == self._generation and not self._closed:
                     self._answers.append(EdgeAnswer(response, error, read, returned_ns))
                     if error is not None and not self._goes_on(error):
