@@ -143,7 +143,7 @@ class ControllerNode(Node):
         self.max_reference_jump = float(declared["max_reference_jump"])
         self._refused_paths: set[int] = set()
         self._new_path_chunks: dict[int, list[Any]] = {}
-        self._last_measured: Optional[np.ndarray] = None
+        self._last_measured: Optional[tuple[float, float]] = None
         self.position_limit = float(declared["position_limit"])
         self.watchdog = DivergenceWatchdog(
             declared["divergence_error"],
@@ -362,7 +362,7 @@ class ControllerNode(Node):
                     "publishing on stage/position?"
                 )
             return
-        ref = self.reference.lookup(t_ns)
+        ref = self.reference.point(t_ns)
         if ref is None:
             if self.lockstep:
                 self._pending = data
@@ -370,16 +370,15 @@ class ControllerNode(Node):
             self.counts["held_no_reference"] += 1
             self._publish_command(t_ns, self._hold_command)
             return
-        measured = np.array([x, y])
         if math.isfinite(x) and math.isfinite(y):  # a NaN is the law's to refuse, by name
             if abs(x) > self.position_limit or abs(y) > self.position_limit:
                 self._refuse_sample(t_ns, f"{[x, y]} m is beyond +/-"
                                     f"{self.position_limit} m (position_limit)")
                 return
-            self._last_measured = measured
+            self._last_measured = (x, y)
         try:
-            out = self.law.step(
-                ref.position[0], ref.velocity[0], ref.tangent[0], ref.curvature[0], measured
+            out = self.law.step_floats(
+                ref.x, ref.y, ref.vx, ref.vy, ref.tx, ref.ty, ref.curvature, x, y
             )
         except ValueError as exc:
             self._refuse_sample(t_ns, str(exc))
@@ -400,7 +399,7 @@ class ControllerNode(Node):
             contour_x, contour_y = out.contour.vector.tolist()
             self._contour_pub.publish(pack(t_ns, contour_x, contour_y, float(out.contour.signed)))
         if self._setpoint_wanted():
-            self._setpoint_pub.publish(pack(t_ns, *ref.position[0].tolist()))
+            self._setpoint_pub.publish(pack(t_ns, ref.x, ref.y))
 
     def _diverging(self, out: Any) -> bool:
         """True while the watchdog's fault is latched (:mod:`ccc_controller.watchdog`)."""

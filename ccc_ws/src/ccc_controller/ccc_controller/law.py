@@ -1301,7 +1301,49 @@ class CrossCouplingController:
             values = self._checked_floats(
                 reference, reference_velocity, tangent, curvature, measured
             )
-        rx, ry, vx, vy, tx, ty, kappa, mx, my = values
+        return self._step_values(*values)
+
+    def step_floats(
+        self,
+        rx: float,
+        ry: float,
+        vx: float,
+        vy: float,
+        tx: float,
+        ty: float,
+        kappa: float,
+        mx: float,
+        my: float,
+    ) -> ControlOutput:
+        """
+        ``step`` of the unbatched controller from nine Python floats: a node's hot path.
+
+        ``step(np.array([rx, ry]), np.array([vx, vy]), np.array([tx, ty]), kappa,
+        np.array([mx, my]))`` without building the arrays, with its results bit for bit; a
+        non-finite input takes ``step``'s validation and raises its error.
+        """
+        if not self._unbatched:
+            raise TypeError("step_floats is for the unbatched controller (batch=None)")
+        if not math.isfinite(rx + ry + vx + vy + tx + ty + kappa + mx + my):
+            return self._step_scalar(
+                np.array([rx, ry]), np.array([vx, vy]), np.array([tx, ty]), kappa,
+                np.array([mx, my]),
+            )
+        return self._step_values(rx, ry, vx, vy, tx, ty, kappa, mx, my)
+
+    def _step_values(
+        self,
+        rx: float,
+        ry: float,
+        vx: float,
+        vy: float,
+        tx: float,
+        ty: float,
+        kappa: float,
+        mx: float,
+        my: float,
+    ) -> ControlOutput:
+        """``_step_scalar`` from its nine validated floats (the eq. (15) step above)."""
         norm_squared = tx * tx + ty * ty
         if not max(norm_squared - 1.0, 1.0 - norm_squared) <= _TANGENT_BOUND:
             try:

@@ -216,6 +216,35 @@ def test_every_accepted_input_form_gives_the_same_numbers() -> None:
             assert_same_state(fast, numpy_path)
 
 
+def floats_of(sample: tuple[object, ...]) -> tuple[float, ...]:
+    """The nine floats ``step_floats`` takes for a ``step`` sample."""
+    reference, velocity, tangent, curvature, measured = sample
+    return (
+        *np.asarray(reference).tolist(), *np.asarray(velocity).tolist(),
+        *np.asarray(tangent).tolist(), float(curvature), *np.asarray(measured).tolist(),
+    )
+
+
+@pytest.mark.parametrize("anti_windup", ANTI_WINDUP_MODES)
+@pytest.mark.parametrize("estimator", ["linear", "circle", "curvature"])
+def test_step_floats_gives_steps_numbers_and_refusals(estimator: str, anti_windup: str) -> None:
+    rng = np.random.default_rng(zlib.crc32(f"floats {estimator} {anti_windup}".encode()))
+    config = random_config(rng, estimator, anti_windup, "ccc+kci+ff")
+    gains = random_gains(rng, "ccc+kci")
+    from_floats, from_arrays = CrossCouplingController(config, gains), twins(config, gains)[1]
+    for k in range(300):
+        sample = random_sample(rng, k)
+        assert_same_output(from_floats.step_floats(*floats_of(sample)), from_arrays.step(*sample))
+        assert_same_state(from_floats, from_arrays)
+    bad = list(floats_of(random_sample(rng, 300)))
+    bad[7] = np.nan  # the measured x
+    with pytest.raises(ValueError, match=r"^measured contains NaN or inf; sample rejected"):
+        from_floats.step_floats(*bad)
+    assert_same_state(from_floats, from_arrays)
+    with pytest.raises(TypeError, match="unbatched"):
+        from_arrays.step_floats(*floats_of(random_sample(rng, 301)))
+
+
 @pytest.mark.parametrize("name", INPUT_NAMES)
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_a_non_finite_input_raises_the_numpy_message_and_changes_nothing(

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -99,6 +99,39 @@ def decode_curvature(
     return np.where(speed > 0.0, heading_rate / safe_speed, 0.0)
 
 
+class ReferencePoint(NamedTuple):
+    """
+    The reference at one time, in Python floats: what one control step reads.
+
+    P = (x, y) (m), dP/dt (m/s), d2P/dt2 (m/s^2), the unit tangent, the signed curvature (1/m).
+    """
+
+    x: float
+    y: float
+    vx: float
+    vy: float
+    ax: float
+    ay: float
+    tx: float
+    ty: float
+    curvature: float
+
+    def at_rest(self) -> "ReferencePoint":
+        """The same point and heading, not moving: what is held before and after a path."""
+        return self._replace(vx=0.0, vy=0.0, ax=0.0, ay=0.0, curvature=0.0)
+
+    def as_reference(self, t_ns: int) -> "Reference":
+        """This point as a one-row :class:`Reference` stamped ``t_ns``."""
+        return Reference(
+            np.array([t_ns], np.int64),
+            np.array([[self.x, self.y]]),
+            np.array([[self.vx, self.vy]]),
+            np.array([[self.ax, self.ay]]),
+            np.array([[self.tx, self.ty]]),
+            np.array([self.curvature]),
+        )
+
+
 @dataclass(frozen=True)
 class Reference:
     """
@@ -116,6 +149,16 @@ class Reference:
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
+
+    def point(self, index: int) -> ReferencePoint:
+        """Row ``index`` as floats."""
+        (x, y), (vx, vy), (ax, ay), (tx, ty) = (
+            self.position[index].tolist(),
+            self.velocity[index].tolist(),
+            self.acceleration[index].tolist(),
+            self.tangent[index].tolist(),
+        )
+        return ReferencePoint(x, y, vx, vy, ax, ay, tx, ty, self.curvature[index].item())
 
     def row(self, index: int) -> "Reference":
         s = slice(index, index + 1)
@@ -162,6 +205,11 @@ class ReferenceBuffer:
         self._chunks: dict[int, Reference] = {}
         self._merged: Optional[Reference] = None
         self._typical_period = NS_PER_S
+        # of the merged samples, read once per merge: the first and last times (int ns), the
+        # points held before and after them, and the row of the last exact hit
+        self._first_ns = self._last_ns = 0
+        self._rest_first = self._rest_last = ReferencePoint(*(0.0,) * 9)
+        self._hint = -1
 
     def insert(self, t0_ns: int, chunk: Reference) -> None:
         """Add one chunk. A chunk of a different trajectory (new t0) replaces everything held."""
@@ -202,36 +250,54 @@ class ReferenceBuffer:
                     )
                 )
             )
-            times = self._merged.t_ns
+            merged = self._merged
+            times = merged.t_ns
             self._typical_period = (
                 int(np.median(np.diff(times[:64]))) if len(times) > 1 else NS_PER_S
             )
+            self._first_ns, self._last_ns = int(times[0]), int(times[-1])
+            self._rest_first = merged.point(0).at_rest()
+            self._rest_last = merged.point(len(merged) - 1).at_rest()
+            self._hint = -1
         return self._merged
 
     def lookup(self, t_ns: int) -> Optional[Reference]:
+        """:meth:`point` as a one-row :class:`Reference` stamped ``t_ns`` (None: wait)."""
+        point = self.point(t_ns)
+        return None if point is None else point.as_reference(t_ns)
+
+    def point(self, t_ns: int) -> Optional[ReferencePoint]:
+        """
+        The reference at ``t_ns`` (int ns) as floats, by the rules above; None: wait for it.
+
+        The control step's hot path (one call per sample, no arrays built): the row after the
+        last exact hit is tried first, since lockstep and a sampled path walk the grid forward.
+        """
         ref = self.samples
         if ref is None:
             return None
+        if t_ns <= self._first_ns:
+            return self._rest_first
+        if t_ns >= self._last_ns:
+            if t_ns == self._last_ns:
+                return ref.point(len(ref) - 1)
+            complete = self.end_ns is not None and self._last_ns >= self.end_ns
+            return self._rest_last if complete else None
         times = ref.t_ns
-        if t_ns <= times[0]:
-            return _at_rest(ref.row(0), t_ns)
-        last = len(ref) - 1
-        if t_ns >= times[last]:
-            if t_ns == times[last]:
-                return ref.row(last)
-            complete = self.end_ns is not None and times[last] >= self.end_ns
-            return _at_rest(ref.row(last), t_ns) if complete else None
-        i = int(np.searchsorted(times, t_ns, side="left"))
+        i = self._hint + 1
+        if not 0 < i < len(ref) or times[i] != t_ns:
+            i = int(np.searchsorted(times, t_ns, side="left"))
         if times[i] == t_ns:
-            return ref.row(i)
+            self._hint = i
+            return ref.point(i)
         period = times[i] - times[i - 1]
         if period > 4 * self._typical_period:
             return None  # a chunk in between has not arrived yet
         w = (t_ns - times[i - 1]) / period
-        return _interpolated(ref, i - 1, float(w), t_ns)
+        return _interpolated(ref, i - 1, float(w))
 
 
-def _interpolated(ref: Reference, lo: int, w: float, t_ns: int) -> Reference:
+def _interpolated(ref: Reference, lo: int, w: float) -> ReferencePoint:
     """
     The reference between rows ``lo`` and ``lo + 1``: ``(1 - w) a + w b``, the tangent renormed.
 
@@ -248,23 +314,14 @@ def _interpolated(ref: Reference, lo: int, w: float, t_ns: int) -> Reference:
     k0, k1 = ref.curvature[rows].tolist()
     tx, ty = a * tx0 + w * tx1, a * ty0 + w * ty1
     norm = math.sqrt(tx * tx + ty * ty)
-    return Reference(
-        np.array([t_ns], np.int64),
-        np.array([[a * px0 + w * px1, a * py0 + w * py1]]),
-        np.array([[a * vx0 + w * vx1, a * vy0 + w * vy1]]),
-        np.array([[a * ax0 + w * ax1, a * ay0 + w * ay1]]),
-        np.array([[tx / norm, ty / norm]]),
-        np.array([a * k0 + w * k1]),
-    )
-
-
-def _at_rest(row: Reference, t_ns: int) -> Reference:
-    zero = np.zeros_like(row.velocity)
-    return Reference(
-        np.array([t_ns], np.int64),
-        row.position,
-        zero,
-        zero,
-        row.tangent,
-        np.zeros_like(row.curvature),
+    return ReferencePoint(
+        a * px0 + w * px1,
+        a * py0 + w * py1,
+        a * vx0 + w * vx1,
+        a * vy0 + w * vy1,
+        a * ax0 + w * ax1,
+        a * ay0 + w * ay1,
+        tx / norm,
+        ty / norm,
+        a * k0 + w * k1,
     )

@@ -103,6 +103,36 @@ def test_buffer_lookup_exact_interpolated_held_and_missing():
     assert gap.lookup(int(ref.t_ns[3500])) is None  # that chunk has not arrived: wait
 
 
+def test_point_reads_the_rows_walking_the_grid_forward_and_back_and_holds_at_rest():
+    path = build_preset("tangent_circle", PresetParams())
+    n = int(path.duration * RATE) + 1
+    still = reference_from_path(path, sample_times_ns(0, RATE, n))
+    # moving at both ends, so that what is held there differs from the rows
+    ref = Reference(
+        still.t_ns, still.position, still.velocity + 1e-4, still.acceleration + 1.0,
+        still.tangent, still.curvature + 1e3,
+    )
+    buffer = chunked_buffer(ref, 1000)
+    buffer.set_end(0, int(ref.t_ns[-1]))
+    rows = np.concatenate(
+        [ref.position, ref.velocity, ref.acceleration, ref.tangent, ref.curvature[:, None]], axis=1
+    )
+    # forward sample by sample (the hint), then backwards in strides (a search each time)
+    for i in list(range(1, 60)) + list(range(n - 1, 0, -97)):
+        point = buffer.point(int(ref.t_ns[i]))
+        assert all(type(value) is float for value in point)
+        assert np.array(point).tobytes() == rows[i].tobytes()
+        assert buffer.lookup(int(ref.t_ns[i])).position.tobytes() == ref.position[i].tobytes()
+    for t_ns, i in ((-NS_PER_S, 0), (0, 0), (int(ref.t_ns[-1]) + 1, n - 1)):
+        held = buffer.point(t_ns)
+        assert (held.x, held.y, held.tx, held.ty) == (
+            *ref.position[i].tolist(), *ref.tangent[i].tolist()
+        )
+        assert (held.vx, held.vy, held.ax, held.ay, held.curvature) == (0.0,) * 5
+    gap = chunked_buffer(ref, 1000, skip=3)
+    assert gap.point(int(ref.t_ns[3500])) is None
+
+
 def test_a_new_trajectory_replaces_the_old_one():
     path = build_preset("line_circle", PresetParams())
     ref = reference_from_path(path, sample_times_ns(0, RATE, 100))
