@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 from contextlib import contextmanager
+import functools
 import gc
 import json
 import math
@@ -59,6 +60,7 @@ from bench_middleware import cpu_seconds, driver_reports  # noqa: E402, I100
 
 POLICY = {"realtime_priority": 80, "lock_memory": True, "gc_policy": "deferred"}
 PRESET = "line_circle"
+LOCKSTEP_SEEDS = 20  # noise seeds of the offline run a real-time contour error is set beside
 LATE_MS = 0.5  # a wake-up this late is a missed sample clock on a card's clock
 
 
@@ -245,14 +247,41 @@ def contour_error(stamps_ns: np.ndarray, xy: np.ndarray, t0_ns: int, rate: float
     path = build_preset(PRESET, PresetParams())
     shift = round(path.t0 * 1e9) - t0_ns  # the run's stamps onto the built path's time
     overall = segment_metrics(align_run(path, stamps_ns + shift, xy), SCORED_LABELS)[-1]
-    offline = offline_experiment.score(offline_experiment.run(PRESET, "pi+ccc", rate, seed=0))
+    maxima, rms = lockstep_contour_errors(rate)
     return {
         "max_nm": round(overall.contour_max * 1e9, 2),
         "rms_nm": round(overall.contour_rms * 1e9, 2),
         "samples_scored": overall.samples,
-        "lockstep_max_nm": round(offline["max_contour_error_nm"], 2),
-        "lockstep_rms_nm": round(offline["rms_contour_error_nm"], 2),
+        "lockstep_max_nm": maxima[0],
+        "lockstep_rms_nm": rms[0],
+        "lockstep_seeds": len(maxima),
+        "lockstep_max_median_nm": round(float(np.median(maxima)), 2),
+        "lockstep_max_range_nm": [min(maxima), max(maxima)],
+        "lockstep_rms_median_nm": round(float(np.median(rms)), 2),
+        "lockstep_rms_range_nm": [min(rms), max(rms)],
     }
+
+
+@functools.lru_cache(maxsize=None)
+def lockstep_contour_errors(rate: float) -> tuple[list[float], list[float]]:
+    """
+    The offline (lockstep) run's max and RMS contour error (nm) for sensor-noise seeds 0, 1, ...
+
+    The max over a path is as much the sensor noise's as the loop's: a real-time run's noise
+    falls on the path wherever its start lands among the samples, so it is one draw of the
+    spread these seeds show (at 1 kHz, seeds 0-39: max 8.28-11.94 nm, RMS 1.90-2.04 nm), and is
+    compared with their median, not with seed 0 alone.
+    """
+    from ccc_tools import offline_experiment
+
+    scores = [
+        offline_experiment.score(offline_experiment.run(PRESET, "pi+ccc", rate, seed=seed))
+        for seed in range(LOCKSTEP_SEEDS)
+    ]
+    return (
+        [round(s["max_contour_error_nm"], 2) for s in scores],
+        [round(s["rms_contour_error_nm"], 2) for s in scores],
+    )
 
 
 def measure_suite(kind: str, rate: float, policy: bool, extra: Optional[dict] = None,
@@ -456,8 +485,11 @@ def summary(row: dict[str, Any]) -> str:
         f"({100 * row['late_commands'] / max(row['samples'], 1):.2f} %), skipped "
         f"{row['skipped_ticks']}, missed sample clocks {row['missed_sample_clocks']}; CPU "
         f"{row['cpu_us_per_sample']:.0f} us/sample; contour max {contour.get('max_nm', '-')} nm "
-        f"RMS {contour.get('rms_nm', '-')} nm (lockstep {contour.get('lockstep_max_nm', '-')} / "
-        f"{contour.get('lockstep_rms_nm', '-')})\n"
+        f"RMS {contour.get('rms_nm', '-')} nm (lockstep seed 0: {contour.get('lockstep_max_nm', '-')}"
+        f" / {contour.get('lockstep_rms_nm', '-')}; {contour.get('lockstep_seeds', '-')} seeds: "
+        f"max median {contour.get('lockstep_max_median_nm', '-')}, "
+        f"{contour.get('lockstep_max_range_nm', '-')}, RMS median "
+        f"{contour.get('lockstep_rms_median_nm', '-')}, {contour.get('lockstep_rms_range_nm', '-')})\n"
         f"   bare loop ({bare['scheduler']}): p50 {bare['p50_us']:.0f} p99 {bare['p99_us']:.0f} "
         f"p99.9 {bare['p999_us']:.0f} max {bare['max_us']:.0f} us, "
         f"{100 * bare['over_0.5ms']:.2f} % > 0.5 ms"

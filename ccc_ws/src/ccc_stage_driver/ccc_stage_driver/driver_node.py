@@ -249,11 +249,20 @@ class StageDriver(LifecycleNode):
             self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
         self._diagnostics_period_s = 1.0
         self._samples_at_last_diagnostics = (time.monotonic(), 0)
-        self._diagnostics_due = False
-        self.create_timer(self._diagnostics_period_s, self._diagnostics_timer, clock=self._wall)
+        # timed work waiting for the loop's slack, by the sample k current when it fell due
+        self._slack_work: dict[Callable[[], None], int] = {}
+        self.create_timer(
+            self._diagnostics_period_s,
+            lambda: self._in_slack(self._publish_diagnostics),
+            clock=self._wall,
+        )
         self._command_activity = CommandActivity()
         self._commanders = CommanderWatch(self.resolve_topic_name(topics.COMMAND))
-        self.create_timer(GRAPH_CHECK_PERIOD_S, self._check_one_commander, clock=self._wall)
+        self.create_timer(
+            GRAPH_CHECK_PERIOD_S,
+            lambda: self._in_slack(self._check_one_commander),
+            clock=self._wall,
+        )
         self.create_service(Trigger, "~/stop", self._on_stop)
         self.create_service(Trigger, "~/reset", self._on_reset)
         try:
@@ -716,6 +725,8 @@ class StageDriver(LifecycleNode):
             # the simulated stage advances lazily, at the next tick, with what was written by then
             self._write_output()
             self._applied_on_arrival_k = k
+        if self._slack_work:
+            self._run_slack_work(at_tick=False)
 
     def _applies_on_arrival(self) -> bool:
         """
@@ -859,21 +870,31 @@ class StageDriver(LifecycleNode):
                 # the previous sample's answer did not come in its period: the guard's update
                 # (hold, stale, ramp to safe) happens at the tick
                 self._write_output()
-        if self._diagnostics_due:
-            self._publish_diagnostics()
+        if self._slack_work:
+            self._run_slack_work(at_tick=True)
 
-    def _diagnostics_timer(self) -> None:
+    def _in_slack(self, work: Callable[[], None]) -> None:
         """
-        1 Hz; while ticking in real time, just after the next tick instead of now.
+        A timer's ``work``; while ticking in real time, in the loop's slack instead of now.
 
-        A report takes 0.5-1 ms here (percentiles of the last 5000 ticks, 30 key/values): run
-        whenever the timer fires it could start just before a deadline and make that tick late;
-        right after a tick it has the period's slack. A second without a tick reports now.
+        The 1 Hz report takes 0.5-1 ms here (percentiles of the last 5000 ticks, 30 key/values),
+        the 5 Hz graph check 0.1-0.4 ms: run when their timers fire they may start just before a
+        deadline and make that tick late (at 2 kHz, 1 % of the ticks: the p99). After the answer
+        to the present sample they have the rest of the period. Without an answer they run at
+        the tick after next, and work still waiting when its timer fires again runs at once.
         """
-        if self.mode == "realtime" and self.active and not self._diagnostics_due:
-            self._diagnostics_due = True
+        if self.mode != "realtime" or not self.active or work in self._slack_work:
+            self._slack_work.pop(work, None)
+            work()
         else:
-            self._publish_diagnostics()
+            self._slack_work[work] = self.k
+
+    def _run_slack_work(self, at_tick: bool) -> None:
+        """Run the waiting work: after an answer all of it, at a tick what no answer ran."""
+        for work, due_k in list(self._slack_work.items()):
+            if not at_tick or self.k > due_k + 1:
+                del self._slack_work[work]
+                work()
 
     def _write_output(self) -> None:
         """The guarded output for the next period (safety on the wall clock: stale is real)."""
@@ -898,7 +919,7 @@ class StageDriver(LifecycleNode):
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
-        self._diagnostics_due = False
+        self._slack_work.pop(self._publish_diagnostics, None)  # a report now is the one due
         # /diagnostics is shared by every suite in the domain: the full node name tells them apart
         status = DiagnosticStatus(
             name=f"{self.get_fully_qualified_name()}: stage",
