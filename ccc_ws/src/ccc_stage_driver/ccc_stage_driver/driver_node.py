@@ -84,6 +84,7 @@ from ccc_stage_driver.parameters import (
     validate_guard_parameters,
 )
 from ccc_stage_driver.safety import CommandGuard, float_pair, GuardState, SensorMonitor
+from ccc_stage_driver.slack_work import SlackWork
 from ccc_stage_driver.timing_budget import (
     assess,
     EdgeEstimate,
@@ -249,8 +250,7 @@ class StageDriver(LifecycleNode):
             self.create_timer(0.05, self._lockstep_watch, clock=self._wall)
         self._diagnostics_period_s = 1.0
         self._samples_at_last_diagnostics = (time.monotonic(), 0)
-        # timed work waiting for the loop's slack, by the sample k current when it fell due
-        self._slack_work: dict[Callable[[], None], int] = {}
+        self._slack_work = SlackWork()
         self.create_timer(
             self._diagnostics_period_s,
             lambda: self._in_slack(self._publish_diagnostics),
@@ -726,7 +726,7 @@ class StageDriver(LifecycleNode):
             self._write_output()
             self._applied_on_arrival_k = k
         if self._slack_work:
-            self._run_slack_work(at_tick=False)
+            self._slack_work.after_answer()
 
     def _applies_on_arrival(self) -> bool:
         """
@@ -871,30 +871,11 @@ class StageDriver(LifecycleNode):
                 # (hold, stale, ramp to safe) happens at the tick
                 self._write_output()
         if self._slack_work:
-            self._run_slack_work(at_tick=True)
+            self._slack_work.at_tick(self.k)
 
     def _in_slack(self, work: Callable[[], None]) -> None:
-        """
-        A timer's ``work``; while ticking in real time, in the loop's slack instead of now.
-
-        The 1 Hz report takes 0.5-1 ms here (percentiles of the last 5000 ticks, 30 key/values),
-        the 5 Hz graph check 0.1-0.4 ms: run when their timers fire they may start just before a
-        deadline and make that tick late (at 2 kHz, 1 % of the ticks: the p99). After the answer
-        to the present sample they have the rest of the period. Without an answer they run at
-        the tick after next, and work still waiting when its timer fires again runs at once.
-        """
-        if self.mode != "realtime" or not self.active or work in self._slack_work:
-            self._slack_work.pop(work, None)
-            work()
-        else:
-            self._slack_work[work] = self.k
-
-    def _run_slack_work(self, at_tick: bool) -> None:
-        """Run the waiting work: after an answer all of it, at a tick what no answer ran."""
-        for work, due_k in list(self._slack_work.items()):
-            if not at_tick or self.k > due_k + 1:
-                del self._slack_work[work]
-                work()
+        """A timer's ``work``: while ticking in real time, in the loop's slack (slack_work.py)."""
+        self._slack_work.offer(work, self.k, ticking=self.mode == "realtime" and self.active)
 
     def _write_output(self) -> None:
         """The guarded output for the next period (safety on the wall clock: stale is real)."""
@@ -919,7 +900,7 @@ class StageDriver(LifecycleNode):
 
     # diagnostics --------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
-        self._slack_work.pop(self._publish_diagnostics, None)  # a report now is the one due
+        self._slack_work.done(self._publish_diagnostics)  # a report now is the one due
         # /diagnostics is shared by every suite in the domain: the full node name tells them apart
         status = DiagnosticStatus(
             name=f"{self.get_fully_qualified_name()}: stage",
