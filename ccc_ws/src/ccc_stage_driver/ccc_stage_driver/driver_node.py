@@ -38,7 +38,6 @@ Modes (``mode``, read-only):
 
 from __future__ import annotations
 
-from collections import deque
 import functools
 import sys
 import time
@@ -62,6 +61,7 @@ from ccc_common.intra_process import (
     subscription_count,
 )
 from ccc_common.node_main import run
+from ccc_common.recent_values import RecentValues
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_common.stamps import NS_PER_S
 from ccc_stage_driver.backend import BackendFault, BackendUnavailable, make_backend, StageBackend
@@ -204,7 +204,7 @@ class StageDriver(LifecycleNode):
             int, int
         ] = {}  # k -> stamp (ns) of the recent samples, for lateness
         self._published_at: dict[int, float] = {}  # k -> monotonic wall time the sample went out
-        self.latencies = deque(maxlen=5000)  # round trips sample -> command (s), the newest
+        self.latencies = RecentValues(5000)  # round trips sample -> command (s), the newest
         self.answered_k = -1
         # software-timed real time: the sample whose answer was written when it arrived
         self._applied_on_arrival_k = -2  # the first tick writes
@@ -218,7 +218,7 @@ class StageDriver(LifecycleNode):
             "late_sample_clocks": 0,
             "undecodable_commands": 0,
         }
-        self.tick_lateness_ns: deque[int] = deque(maxlen=5000)
+        self.tick_lateness_ns = RecentValues(5000)
         self.lateness_histogram = realtime.LatenessHistogram()  # since start, for any window
         self._next_clock_ns = 0
         self.finished = False
@@ -971,20 +971,19 @@ class StageDriver(LifecycleNode):
             **realtime.diagnostics_values(),
         )
         if self.latencies:
-            p50, p99 = np.percentile(np.fromiter(self.latencies, float), [50, 99]) * 1e3
+            p50, p99 = self.latencies.percentiles([50, 99])
             values.update(
-                latency_p50_ms=round(p50, 4),
-                latency_p99_ms=round(p99, 4),
-                latency_max_ms=round(max(self.latencies) * 1e3, 4),
+                latency_p50_ms=round(p50 * 1e3, 4),
+                latency_p99_ms=round(p99 * 1e3, 4),
+                latency_max_ms=round(self.latencies.largest() * 1e3, 4),
             )
         if self.tick_lateness_ns:
-            lateness_ms = np.fromiter(self.tick_lateness_ns, float) / 1e6
-            p50, p99, p999 = np.percentile(lateness_ms, [50, 99, 99.9])
+            p50, p99, p999 = self.tick_lateness_ns.percentiles([50, 99, 99.9])
             values.update(
-                tick_lateness_p50_ms=round(p50, 4),
-                tick_lateness_p99_ms=round(p99, 4),
-                tick_lateness_p999_ms=round(p999, 4),
-                tick_lateness_max_ms=round(lateness_ms.max(), 4),
+                tick_lateness_p50_ms=round(p50 / 1e6, 4),
+                tick_lateness_p99_ms=round(p99 / 1e6, 4),
+                tick_lateness_p999_ms=round(p999 / 1e6, 4),
+                tick_lateness_max_ms=round(self.tick_lateness_ns.largest() / 1e6, 4),
                 tick_lateness_histogram_us=self.lateness_histogram.to_json(),
             )
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
