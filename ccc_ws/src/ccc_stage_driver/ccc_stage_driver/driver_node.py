@@ -61,7 +61,6 @@ from ccc_common.intra_process import (
     subscription_count,
 )
 from ccc_common.node_main import run
-from ccc_common.recent_values import RecentValues
 from ccc_common.ros_parameters import declare_table, install_validated_parameters, parameter_values
 from ccc_common.stamps import NS_PER_S
 from ccc_stage_driver.backend import BackendFault, BackendUnavailable, make_backend, StageBackend
@@ -83,6 +82,7 @@ from ccc_stage_driver.parameters import (
     TABLE,
     validate_guard_parameters,
 )
+from ccc_stage_driver.recent_values import RecentValues
 from ccc_stage_driver.safety import CommandGuard, float_pair, GuardState, SensorMonitor
 from ccc_stage_driver.slack_work import SlackWork
 from ccc_stage_driver.timing_budget import (

@@ -8,7 +8,7 @@ from collections import deque
 import numpy as np
 import pytest
 
-from ccc_common.recent_values import RecentValues
+from ccc_stage_driver.recent_values import RecentValues
 
 
 @pytest.mark.parametrize("count", [1, 7, 5000, 5001, 12345])
