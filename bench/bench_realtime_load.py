@@ -241,7 +241,6 @@ def contour_error(stamps_ns: np.ndarray, xy: np.ndarray, t0_ns: int, rate: float
     """Max and RMS contour error (nm) on the scored segments, real time and offline (lockstep)."""
     from ccc_paths.path import SCORED_LABELS
     from ccc_paths.presets import build_preset, PresetParams
-    from ccc_tools import offline_experiment
     from ccc_tools.analysis import align_run, segment_metrics
 
     path = build_preset(PRESET, PresetParams())
